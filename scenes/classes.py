@@ -1,0 +1,57 @@
+"""The 10 nuScenes detection classes and the devkit's mapping from the 23 nuScenes categories."""
+from __future__ import annotations
+
+# The devkit's order (CONVENTIONS.md); label ids 0..9 follow it.
+DETECTION_CLASSES: tuple[str, ...] = (
+    "car", "truck", "bus", "trailer", "construction_vehicle",
+    "pedestrian", "motorcycle", "bicycle", "traffic_cone", "barrier",
+)
+NUM_CLASSES = len(DETECTION_CLASSES)
+CLASS_TO_ID: dict[str, int] = {name: i for i, name in enumerate(DETECTION_CLASSES)}
+
+# Painted score channels: background first, then the classes (CONVENTIONS.md).
+SCORE_CHANNELS: tuple[str, ...] = ("background",) + DETECTION_CLASSES
+NUM_SCORE_CHANNELS = len(SCORE_CHANNELS)
+
+# nuScenes category -> detection class, exactly the devkit's `category_to_detection_name`. Categories not
+# listed (animals, personal mobility, strollers, wheelchairs, debris, bicycle racks, ...) have no class.
+CATEGORY_TO_DETECTION: dict[str, str] = {
+    "movable_object.barrier": "barrier",
+    "vehicle.bicycle": "bicycle",
+    "vehicle.bus.bendy": "bus",
+    "vehicle.bus.rigid": "bus",
+    "vehicle.car": "car",
+    "vehicle.construction": "construction_vehicle",
+    "vehicle.motorcycle": "motorcycle",
+    "human.pedestrian.adult": "pedestrian",
+    "human.pedestrian.child": "pedestrian",
+    "human.pedestrian.construction_worker": "pedestrian",
+    "human.pedestrian.police_officer": "pedestrian",
+    "movable_object.trafficcone": "traffic_cone",
+    "vehicle.trailer": "trailer",
+    "vehicle.truck": "truck",
+}
+
+# The 23 categories of nuScenes v1.0 (the `category` table), in the official order.
+NUSCENES_CATEGORIES: tuple[str, ...] = (
+    "human.pedestrian.adult", "human.pedestrian.child", "human.pedestrian.wheelchair",
+    "human.pedestrian.stroller", "human.pedestrian.personal_mobility", "human.pedestrian.police_officer",
+    "human.pedestrian.construction_worker", "animal", "vehicle.car", "vehicle.motorcycle", "vehicle.bicycle",
+    "vehicle.bus.bendy", "vehicle.bus.rigid", "vehicle.truck", "vehicle.construction",
+    "vehicle.emergency.ambulance", "vehicle.emergency.police", "vehicle.trailer", "movable_object.barrier",
+    "movable_object.trafficcone", "movable_object.pushable_pullable", "movable_object.debris",
+    "static_object.bicycle_rack",
+)
+
+# The 8 attributes of nuScenes v1.0 (the `attribute` table).
+NUSCENES_ATTRIBUTES: tuple[str, ...] = (
+    "vehicle.moving", "vehicle.stopped", "vehicle.parked", "cycle.with_rider", "cycle.without_rider",
+    "pedestrian.sitting_lying_down", "pedestrian.standing", "pedestrian.moving",
+)
+
+BICYCLE_RACK = "static_object.bicycle_rack"
+
+
+def category_to_detection_name(category: str) -> str | None:
+    """The detection class of a nuScenes category, or None if it has none (the devkit's rule)."""
+    return CATEGORY_TO_DETECTION.get(category)

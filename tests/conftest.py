@@ -1,0 +1,41 @@
+"""Shared fixtures: the real nuScenes keyframe and a small dataset written in the nuScenes schema."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+REAL_SAMPLE = Path(__file__).resolve().parents[2] / "shared" / "realdata" / "nuscenes_sample"
+if not REAL_SAMPLE.is_dir():  # CI and fresh clones may place the shared folder beside the checkout
+    REAL_SAMPLE = Path(os.environ.get("LIDARPAINT_REAL_SAMPLE", "../shared/realdata/nuscenes_sample")).resolve()
+
+FIXTURE_VERSION = "v1.0-fixture"
+
+
+@pytest.fixture(scope="session")
+def real_sample_dir() -> Path:
+    if not (REAL_SAMPLE / "sample.json").is_file():
+        pytest.fail(f"the real nuScenes sample is missing at {REAL_SAMPLE} (set LIDARPAINT_REAL_SAMPLE)")
+    return REAL_SAMPLE
+
+
+@pytest.fixture(scope="session")
+def fixture_root(tmp_path_factory) -> Path:
+    """A 2-scene, 3-samples-per-scene dataset with sweeps, written once per test session (read-only use)."""
+    from scenes.fixtures import write_fixture_dataset
+    return write_fixture_dataset(tmp_path_factory.mktemp("fixture") / "data", FIXTURE_VERSION, seed=0)
+
+
+@pytest.fixture()
+def fixture_copy(tmp_path, fixture_root) -> Path:
+    """A private copy of the fixture, for tests that corrupt it."""
+    import shutil
+    dst = tmp_path / "data"
+    shutil.copytree(fixture_root, dst)
+    return dst
+
+
+@pytest.fixture(autouse=True)
+def _isolated_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("LIDARPAINT_CACHE", str(tmp_path / "cache"))
