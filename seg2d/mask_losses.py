@@ -1,0 +1,160 @@
+"""The weakly supervised mask losses of the segmenter: which proposals, which targets, which weights.
+
+Per image, the positive FCOS locations are the mask proposals; at most ``max_proposals_per_image`` of
+them are kept, spread evenly over the ground-truth boxes and ranked by class probability * centerness
+(CondInst's TOPK_PROPOSALS_PER_IM). Each proposal's mask is then supervised by its box (BoxInst
+projection and colour pairwise terms) and, per variant, by the LiDAR points (PLA) and graph (GCR).
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .boxinst_losses import box_bitmasks, color_similarity, pairwise_loss, projection_loss
+from .config import BoxInstConfig, GCRConfig, PLAConfig
+from .dynamic_mask_head import DynamicMaskHead
+from .fcos import FCOSOutputs
+from .fcos_targets import FCOSTargets
+from .gcr import gcr_edges, gcr_loss
+from .pla_loss import point_loss, propagate_labels, sample_point_logits, subsample_points
+from .targets import ImageTargets
+
+__all__ = ["WeakMaskLoss", "select_proposals", "warmup_factor"]
+
+
+def warmup_factor(iteration: int, warmup_iters: int) -> float:
+    return 1.0 if warmup_iters <= 0 else min(float(iteration) / warmup_iters, 1.0)
+
+
+def select_proposals(out: FCOSOutputs, targets: FCOSTargets, per_image: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(image index [P], location index [P]) of the proposals that receive a mask loss."""
+    quality = (out.cls_logits.detach().sigmoid().max(dim=2).values * out.ctrness.detach().sigmoid())  # [B, L]
+    im_all, loc_all = [], []
+    for b in range(targets.gt_inds.shape[0]):
+        locs = (targets.gt_inds[b] >= 0).nonzero(as_tuple=True)[0]
+        if len(locs) == 0:
+            continue
+        gts = targets.gt_inds[b, locs]
+        per_gt = max(per_image // len(gts.unique()), 1)
+        # Sort by quality, then stably by GT: each GT's proposals become a run ordered best first.
+        order = quality[b, locs].argsort(descending=True)
+        order = order[gts[order].argsort(stable=True)]
+        g = gts[order]
+        _, counts = torch.unique_consecutive(g, return_counts=True)
+        starts = torch.repeat_interleave(torch.cumsum(counts, 0) - counts, counts)
+        rank = torch.arange(len(g), device=g.device) - starts
+        kept = locs[order[rank < per_gt]]
+        im_all.append(torch.full_like(kept, b))
+        loc_all.append(kept)
+    if not loc_all:
+        empty = torch.zeros(0, dtype=torch.long, device=targets.gt_inds.device)
+        return empty, empty
+    return torch.cat(im_all), torch.cat(loc_all)
+
+
+class WeakMaskLoss(nn.Module):
+    """BoxInst projection + pairwise, and optionally the PLA point loss and the GCR loss."""
+
+    def __init__(
+        self,
+        boxinst: BoxInstConfig,
+        pla: PLAConfig | None = None,
+        gcr: GCRConfig | None = None,
+        gcr_use_img: bool = True,
+        gcr_use_geo: bool = True,
+        max_proposals_per_image: int = 64,
+        mask_stride: int = 4,
+        feat_stride: int = 8,
+    ) -> None:
+        super().__init__()
+        self.boxinst, self.pla, self.gcr = boxinst, pla, gcr
+        self.gcr_use_img, self.gcr_use_geo = gcr_use_img, gcr_use_geo
+        self.max_proposals = max_proposals_per_image
+        self.mask_stride, self.feat_stride = mask_stride, feat_stride
+
+    def forward(
+        self,
+        mask_head: DynamicMaskHead,
+        mask_feats: torch.Tensor,
+        guide_feats: torch.Tensor,
+        fcos_out: FCOSOutputs,
+        fcos_targets: FCOSTargets,
+        images: torch.Tensor,
+        image_sizes: list[tuple[int, int]],
+        targets: list[ImageTargets],
+        iteration: int,
+        generator: torch.Generator | None = None,
+    ) -> dict[str, torch.Tensor]:
+        """Mask losses of one batch.
+
+        Args:
+            mask_feats: [B, 8, H/8, W/8] mask-branch output.
+            guide_feats: [B, C, H/8, W/8] detached P3, for GCR's S_img and label propagation.
+            images: [B, 3, H, W] raw RGB in [0, 255] (padded), for the colour affinity.
+        """
+        im_inds, loc_inds = select_proposals(fcos_out, fcos_targets, self.max_proposals)
+        params = fcos_out.params[im_inds, loc_inds]  # [P, num_params]
+        logits = mask_head(mask_feats, im_inds, fcos_out.locations[loc_inds], fcos_out.loc_levels[loc_inds], params)
+        losses: dict[str, torch.Tensor] = {}
+        if len(im_inds) == 0:
+            # No positives: exact zeros that still touch every mask parameter, as DDP requires.
+            zero = mask_feats.sum() * 0.0 + fcos_out.params.sum() * 0.0
+            for name in self._loss_names():
+                losses[name] = zero
+            return losses
+        hm, wm = logits.shape[-2:]
+        logits = logits[:, 0]  # [P, Hm, Wm]
+        # Per image ground truth at mask resolution, then gathered per proposal through a global GT index.
+        offsets = torch.tensor([0] + [len(t.boxes) for t in targets], device=logits.device).cumsum(0)
+        gt_glob = offsets[im_inds] + fcos_targets.gt_inds[im_inds, loc_inds]  # [P]
+        bitmasks = torch.cat([box_bitmasks(t.boxes, (hm, wm), self.mask_stride) for t in targets])[gt_glob]
+        valid = torch.zeros(images.shape[0], images.shape[2], images.shape[3], device=images.device)
+        for b, (h, w) in enumerate(image_sizes):
+            valid[b, :h, :w] = 1.0
+        cfg = self.boxinst
+        sims = torch.stack([
+            color_similarity(images[b], valid[b], self.mask_stride, cfg.pairwise_size, cfg.pairwise_dilation)
+            for b in range(images.shape[0])
+        ])  # [B, 8, Hm, Wm]
+        losses["loss_prj"] = cfg.projection_weight * projection_loss(logits.sigmoid(), bitmasks)
+        losses["loss_pairwise"] = cfg.pairwise_weight * warmup_factor(iteration, cfg.warmup_iters) * pairwise_loss(
+            logits, sims[im_inds], bitmasks, cfg.color_thresh, cfg.pairwise_size, cfg.pairwise_dilation
+        )
+        if self.pla is not None:
+            losses["loss_point"] = self._point_loss(logits, guide_feats, targets, image_sizes, im_inds, gt_glob, iteration, generator)
+        if self.gcr is not None:
+            losses["loss_gcr"] = self._gcr_loss(logits, guide_feats, targets, im_inds, gt_glob, iteration)
+        return losses
+
+    def _loss_names(self) -> list[str]:
+        names = ["loss_prj", "loss_pairwise"]
+        return names + (["loss_point"] if self.pla is not None else []) + (["loss_gcr"] if self.gcr is not None else [])
+
+    def _point_loss(self, logits, guide_feats, targets, image_sizes, im_inds, gt_glob, iteration, generator) -> torch.Tensor:
+        cfg = self.pla
+        coords, labels = [], []
+        for b, t in enumerate(targets):
+            if t.point_coords is None or t.point_labels is None:
+                raise ValueError("variant uses PLA but ImageTargets.point_coords / point_labels are missing")
+            c, lab = subsample_points(t.point_coords, t.point_labels.to(torch.float32), cfg.train_points, generator)
+            if cfg.propagate:
+                c, lab = propagate_labels(guide_feats[b], self.feat_stride, c, lab, t.boxes, image_sizes[b],
+                                          float(self.mask_stride), cfg.propagation_radius, cfg.propagation_tau)
+            coords.append(c)
+            labels.append(lab)
+        coords_p, labels_p = torch.cat(coords)[gt_glob], torch.cat(labels)[gt_glob]  # [P, S', 2], [P, S']
+        pl = sample_point_logits(logits[:, None], coords_p, self.mask_stride)
+        return cfg.loss_weight * warmup_factor(iteration, cfg.warmup_iters) * point_loss(pl, labels_p)
+
+    def _gcr_loss(self, logits, guide_feats, targets, im_inds, gt_glob, iteration) -> torch.Tensor:
+        cfg = self.gcr
+        edges, coords = [], []
+        for b, t in enumerate(targets):
+            if t.gcr_coords is None or t.gcr_xyz is None or t.gcr_valid is None:
+                raise ValueError("variant uses GCR but ImageTargets.gcr_coords / gcr_xyz / gcr_valid are missing")
+            edges.append(gcr_edges(guide_feats[b], self.feat_stride, t.gcr_coords, t.gcr_xyz, t.gcr_valid.bool(),
+                                   cfg, self.gcr_use_img, self.gcr_use_geo))
+            coords.append(t.gcr_coords)
+        e_p, c_p = torch.cat(edges)[gt_glob], torch.cat(coords)[gt_glob]  # [P, G, G], [P, G, 2]
+        node_logits = sample_point_logits(logits[:, None], c_p, self.mask_stride)
+        return cfg.loss_weight * warmup_factor(iteration, cfg.warmup_iters) * gcr_loss(node_logits, e_p)

@@ -1,0 +1,48 @@
+"""What painting calls to get per-pixel class scores: a torch-free protocol (numpy only).
+
+``painting`` must not import torch, so this module and the ``seg2d`` package ``__init__`` import only
+numpy. The torch implementation is :class:`seg2d.inference.SegmenterScoreSource`.
+
+A score map is (1 + 10) x H x W float32, channel 0 background then the nuScenes detection classes in
+CONVENTIONS order, summing to 1 at every pixel, at the resolution of the image it was computed from.
+"""
+from __future__ import annotations
+
+from typing import Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+__all__ = ["CLASS_NAMES", "NUM_CLASSES", "NUM_SCORE_CHANNELS", "ScoreMapSource", "check_score_maps"]
+
+CLASS_NAMES = (
+    "car", "truck", "bus", "trailer", "construction_vehicle",
+    "pedestrian", "motorcycle", "bicycle", "traffic_cone", "barrier",
+)
+NUM_CLASSES = len(CLASS_NAMES)
+NUM_SCORE_CHANNELS = 1 + NUM_CLASSES
+
+
+@runtime_checkable
+class ScoreMapSource(Protocol):
+    """Anything that turns camera images into per-pixel class score maps."""
+
+    def score_maps(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """images: H x W x 3 uint8 RGB (sizes may differ) -> one (11, H, W) float32 map per image."""
+        ...
+
+
+def check_score_maps(images: Sequence[np.ndarray], maps: Sequence[np.ndarray], atol: float = 1e-4) -> None:
+    """Raise ValueError unless ``maps`` honour the contract for ``images`` (shape, dtype, range, sum to 1)."""
+    if len(images) != len(maps):
+        raise ValueError(f"{len(maps)} score maps for {len(images)} images")
+    for i, (im, m) in enumerate(zip(images, maps)):
+        h, w = im.shape[:2]
+        if m.shape != (NUM_SCORE_CHANNELS, h, w):
+            raise ValueError(f"map {i}: shape {m.shape}, expected {(NUM_SCORE_CHANNELS, h, w)}")
+        if m.dtype != np.float32:
+            raise ValueError(f"map {i}: dtype {m.dtype}, expected float32")
+        if not np.isfinite(m).all() or m.min() < -atol or m.max() > 1 + atol:
+            raise ValueError(f"map {i}: values outside [0, 1]")
+        err = np.abs(m.sum(axis=0) - 1.0).max()
+        if err > atol:
+            raise ValueError(f"map {i}: channels sum to 1 only within {err:.2e}")
