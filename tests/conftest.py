@@ -6,9 +6,13 @@ from pathlib import Path
 
 import pytest
 
-REAL_SAMPLE = Path(__file__).resolve().parents[2] / "shared" / "realdata" / "nuscenes_sample"
-if not REAL_SAMPLE.is_dir():  # CI and fresh clones may place the shared folder beside the checkout
-    REAL_SAMPLE = Path(os.environ.get("LIDARPAINT_REAL_SAMPLE", "../shared/realdata/nuscenes_sample")).resolve()
+# The real keyframe lives in the workspace's shared folder beside the checkout (../shared); a clone elsewhere
+# finds it through $LIDARPAINT_REAL_SAMPLE or the workspace's absolute location.
+_CANDIDATES = [os.environ.get("LIDARPAINT_REAL_SAMPLE", ""),
+               Path(__file__).resolve().parents[2] / "shared" / "realdata" / "nuscenes_sample",
+               Path.cwd().parent / "shared" / "realdata" / "nuscenes_sample",
+               "/work/shared/realdata/nuscenes_sample"]
+REAL_SAMPLE = next((Path(c) for c in _CANDIDATES if c and (Path(c) / "sample.json").is_file()), Path(_CANDIDATES[1]))
 
 FIXTURE_VERSION = "v1.0-fixture"
 
