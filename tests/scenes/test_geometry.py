@@ -81,7 +81,9 @@ def test_points_in_boxes_agrees_with_devkit():
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.lists(st.tuples(st.floats(-3000, 5000), st.floats(-3000, 4000)), min_size=3, max_size=8))
+# subnormal coordinates make shapely itself wrong (GEOS precision), and projections never produce them
+@given(st.lists(st.tuples(st.floats(-3000, 5000, allow_subnormal=False), st.floats(-3000, 4000, allow_subnormal=False)),
+                min_size=3, max_size=8))
 def test_box2d_clip_equals_shapely(coords):
     """The devkit's post_process_coords rule (convex hull ∩ canvas, bounds) against shapely itself."""
     shapely = pytest.importorskip("shapely.geometry")
