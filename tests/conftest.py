@@ -43,3 +43,12 @@ def fixture_copy(tmp_path, fixture_root) -> Path:
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("LIDARPAINT_CACHE", str(tmp_path / "cache"))
+
+
+# Property tests run the same examples on every machine (a CI failure must reproduce locally), with no
+# per-example deadline (the first call of a numba kernel compiles). HYPOTHESIS_PROFILE=explore searches anew.
+from hypothesis import settings as _hyp_settings  # noqa: E402
+
+_hyp_settings.register_profile("repeatable", derandomize=True, deadline=None, print_blob=True)
+_hyp_settings.register_profile("explore", deadline=None, print_blob=True)
+_hyp_settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "repeatable"))
