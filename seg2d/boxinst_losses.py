@@ -1,7 +1,7 @@
 """BoxInst's box-supervised mask losses: projection (dice of axis max-projections) and colour pairwise.
 
-All maps live at the mask output stride (4): cell k of such a map is centred on image pixel 4k + 2, which
-is where the box bitmask and the image validity mask are sampled.
+All maps live at the mask output stride (4): cell k of such a map sits on image pixel 4k + 2, which is
+where the box bitmask and the image validity mask are sampled (see :mod:`seg2d.layers`).
 """
 from __future__ import annotations
 
@@ -22,15 +22,15 @@ __all__ = [
 
 
 def box_bitmasks(boxes: torch.Tensor, mask_hw: tuple[int, int], stride: int = 4) -> torch.Tensor:
-    """[K, 4] xyxy pixel boxes -> [K, Hm, Wm] {0, 1}: 1 where the cell's sample pixel is in the box.
+    """[K, 4] xyxy pixel boxes -> [K, Hm, Wm] {0, 1}: 1 where the cell's sample pixel centre is in the box.
 
-    The box covers pixels floor(x1)..floor(x2) (the reference fills [int(x1), int(x2) + 1) at full
-    resolution and then takes every stride-th pixel starting at stride // 2).
+    Cell k samples pixel k * stride + stride // 2 (the reference rasterises the box at full resolution and
+    takes every stride-th pixel from stride // 2); a pixel belongs to the box when its centre does.
     """
     hm, wm = mask_hw
     ys = torch.arange(hm, device=boxes.device, dtype=torch.float32) * stride + stride // 2
     xs = torch.arange(wm, device=boxes.device, dtype=torch.float32) * stride + stride // 2
-    b = boxes.to(torch.float32).floor()
+    b = boxes.to(torch.float32)
     in_y = (ys[None] >= b[:, 1:2]) & (ys[None] <= b[:, 3:4])  # [K, Hm]
     in_x = (xs[None] >= b[:, 0:1]) & (xs[None] <= b[:, 2:3])  # [K, Wm]
     return (in_y[:, :, None] & in_x[:, None, :]).to(torch.float32)

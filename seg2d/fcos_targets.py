@@ -2,8 +2,7 @@
 
 A location is positive for a box when it lies in the box's centre region (the box centre +- radius *
 stride, clipped to the box) and the box's largest ltrb distance from it falls in the level's size range;
-ties go to the smallest box. Locations are the centres of the feature cells, (i + 0.5) * stride (see
-:mod:`seg2d.layers`).
+ties go to the smallest box. Location i of a stride-s level is pixel i * s + s // 2 (see :mod:`seg2d.layers`).
 """
 from __future__ import annotations
 
@@ -17,11 +16,11 @@ INF = 1e8
 
 
 def make_locations(shapes: list[tuple[int, int]], strides: list[int], device: torch.device | None = None) -> list[torch.Tensor]:
-    """(x, y) image coordinates of every cell centre, per level: [H_l * W_l, 2], row-major like ``flatten``."""
+    """(x, y) image coordinates of every location, per level: [H_l * W_l, 2], row-major like ``flatten``."""
     out = []
     for (h, w), s in zip(shapes, strides):
-        ys = (torch.arange(h, device=device, dtype=torch.float32) + 0.5) * s
-        xs = (torch.arange(w, device=device, dtype=torch.float32) + 0.5) * s
+        ys = torch.arange(h, device=device, dtype=torch.float32) * s + s // 2
+        xs = torch.arange(w, device=device, dtype=torch.float32) * s + s // 2
         yy, xx = torch.meshgrid(ys, xs, indexing="ij")
         out.append(torch.stack((xx.reshape(-1), yy.reshape(-1)), dim=1))
     return out

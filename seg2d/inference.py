@@ -69,7 +69,8 @@ def raw_to_outputs(raw: RawPrediction, out_hw: tuple[int, int]) -> Instances:
     """Rescale a prediction from the model frame to an image of size out_hw."""
     sy = out_hw[0] / raw.image_size[0]
     sx = out_hw[1] / raw.image_size[1]
-    boxes = raw.detections.boxes * raw.detections.boxes.new_tensor([sx, sy, sx, sy])
+    scale = raw.detections.boxes.new_tensor([sx, sy, sx, sy])
+    boxes = (raw.detections.boxes + 0.5) * scale - 0.5  # pixel centres at integers (seg2d.layers)
     masks = _to_image_frame(raw.mask_probs, raw.mask_stride, raw.image_size, out_hw)
     return Instances(boxes, raw.detections.scores, raw.detections.classes, masks)
 

@@ -1,9 +1,10 @@
 """Small building blocks shared by the seg2d modules.
 
-Coordinate convention used throughout seg2d: image coordinates are continuous pixels, x to the right and
-y down, with pixel (r, c) covering [c, c+1) x [r, r+1). A feature map of stride s has its cell i centred
-at (i + 0.5) * s, which is also the cell AdelaiDet's ``aligned_bilinear`` produces, so sampling with
-``grid_sample(align_corners=False)`` at x / (W_f * s) lines up with every map the model makes.
+Coordinate convention used throughout seg2d: continuous pixel coordinates (x right, y down) with the
+centre of pixel (r, c) at (c, r), the OpenCV convention ``scenes.geometry.project_points`` uses, so the
+pixel a point falls in is floor(uv + 0.5). Cell i of a stride-s map sits at pixel i * s + s // 2 (the FCOS
+locations of AdelaiDet). The stride-4 mask maps follow it exactly: the box bitmasks and the image validity
+are sampled at pixels 4k + 2, and ``aligned_bilinear`` x4 puts mask cell k back on pixel 4k + 2.
 """
 from __future__ import annotations
 
@@ -93,9 +94,10 @@ def sample_at_pixels(fmap: torch.Tensor, points: torch.Tensor, stride: float) ->
         [N, C, P] sampled values (border values outside the map).
     """
     hf, wf = fmap.shape[-2:]
-    norm = points.new_tensor([wf * stride, hf * stride])
-    grid = (points / norm) * 2.0 - 1.0  # [N, P, 2]
-    out = F.grid_sample(fmap, grid[:, :, None, :], mode="bilinear", padding_mode="border", align_corners=False)
+    cell = (points - float(int(stride) // 2)) / stride  # continuous cell index, cell i at i*s + s//2
+    norm = points.new_tensor([max(wf - 1, 1), max(hf - 1, 1)])
+    grid = cell / norm * 2.0 - 1.0  # [N, P, 2]
+    out = F.grid_sample(fmap, grid[:, :, None, :], mode="bilinear", padding_mode="border", align_corners=True)
     return out[..., 0]  # [N, C, P]
 
 

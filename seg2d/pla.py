@@ -22,14 +22,20 @@ import numpy as np
 
 from .config import PLAConfig
 
-__all__ = ["PLALabels", "assign_labels", "in_box_matrix", "pla_labels", "refine_points", "sample_balanced",
-           "sample_gcr_nodes", "scaled_window", "visible_points"]
+__all__ = ["PLALabels", "assign_labels", "in_box_matrix", "pixel_index", "pla_labels", "refine_points",
+           "sample_balanced", "sample_gcr_nodes", "scaled_window", "visible_points"]
 
 
 def visible_points(uv: np.ndarray, depth: np.ndarray, image_hw: tuple[int, int], min_depth: float = 1.0) -> np.ndarray:
-    """[N] bool: depth > min_depth and 0 <= u < W, 0 <= v < H."""
+    """[N] bool: depth > min_depth and the pixel floor(uv + 0.5) lies in the image (scenes.geometry's test)."""
     h, w = image_hw
-    return (depth > min_depth) & (uv[:, 0] >= 0) & (uv[:, 0] < w) & (uv[:, 1] >= 0) & (uv[:, 1] < h)
+    pix = pixel_index(uv)
+    return (depth > min_depth) & (pix[:, 0] >= 0) & (pix[:, 0] < w) & (pix[:, 1] >= 0) & (pix[:, 1] < h)
+
+
+def pixel_index(uv: np.ndarray) -> np.ndarray:
+    """[N, 2] (u, v) -> integer (col, row): pixel centres are at integer coordinates (OpenCV, as scenes)."""
+    return np.floor(np.asarray(uv) + 0.5).astype(np.int64)
 
 
 def scaled_window(cfg: PLAConfig, height: int) -> tuple[int, int, int, int]:
@@ -70,8 +76,8 @@ def refine_points(
     n_cols = max(0, -(-(w - window - 1) // step_u))
     if n < 2 or n_rows == 0 or n_cols == 0:
         return keep
-    px = np.floor(uv[:, 0]).astype(np.int64)
-    py = np.floor(uv[:, 1]).astype(np.int64)
+    pix = pixel_index(uv)
+    px, py = pix[:, 0], pix[:, 1]
     # Windows containing each point: starts with start <= p < start + window.
     a_lo = -((-(py - window + 1 - top_skip)) // step_v)
     b_lo = -((-(px - window + 1)) // step_u)

@@ -80,7 +80,7 @@ def propagate_labels(
     h, w = image_hw
     inside = ((nb[..., 0] >= boxes[:, None, None, 0]) & (nb[..., 0] <= boxes[:, None, None, 2])
               & (nb[..., 1] >= boxes[:, None, None, 1]) & (nb[..., 1] <= boxes[:, None, None, 3])
-              & (nb[..., 0] >= 0) & (nb[..., 0] < w) & (nb[..., 1] >= 0) & (nb[..., 1] < h))
+              & (nb[..., 0] >= -0.5) & (nb[..., 0] < w - 0.5) & (nb[..., 1] >= -0.5) & (nb[..., 1] < h - 0.5))
     accept = (sim > tau) & inside & (labels[:, :, None] >= 0)
     nb_labels = torch.where(accept, labels[:, :, None].expand(-1, -1, m), torch.full_like(sim, -1.0))
     return torch.cat((coords, nb.reshape(k, s * m, 2)), 1), torch.cat((labels, nb_labels.reshape(k, s * m)), 1)

@@ -68,12 +68,19 @@ class ImageTargets:
         return replace(self, **{f.name: getattr(self, f.name).to(device) for f in fields(self) if getattr(self, f.name) is not None})
 
     def scaled(self, factor: float) -> "ImageTargets":
-        """The targets of the image resized by ``factor`` (pixel quantities scale; 3D positions do not)."""
-        out = {"boxes": self.boxes * factor}
+        """The targets of the image resized by ``factor`` (pixel quantities scale; 3D positions do not).
+
+        With pixel centres at integer coordinates a resize maps x to (x + 0.5) * factor - 0.5, the mapping
+        of bilinear resizing without aligned corners (cv2.resize, F.interpolate).
+        """
+        def f(t: torch.Tensor) -> torch.Tensor:
+            return (t + 0.5) * factor - 0.5
+
+        out = {"boxes": f(self.boxes)}
         if self.point_coords is not None:
-            out["point_coords"] = self.point_coords * factor
+            out["point_coords"] = f(self.point_coords)
         if self.gcr_coords is not None:
-            out["gcr_coords"] = self.gcr_coords * factor
+            out["gcr_coords"] = f(self.gcr_coords)
         return replace(self, **out)
 
     @classmethod
