@@ -1,0 +1,74 @@
+"""Configs: the six ablation YAMLs, validation naming the bad key, overrides, round trip."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+
+from seg2d.config import VARIANTS, ConfigError, Seg2DConfig
+from seg2d.config_io import config_from_dict, config_to_dict, load_config
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "seg2d"
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_each_ablation_yaml_loads_as_its_variant(variant):
+    cfg = load_config(CONFIGS / f"{variant}.yaml")
+    assert cfg.variant == variant
+    assert cfg.use_pla == ("pla" in variant or variant == "lwsis")
+    assert cfg.use_gcr == ("gcr" in variant or variant == "lwsis")
+    assert cfg.gcr_use_geo == (variant in ("boxinst_gcr_geo", "lwsis"))
+    assert cfg.gcr_use_img == (variant in ("boxinst_gcr_img", "boxinst_pla_gcr_img", "lwsis"))
+    assert cfg.pla.loss_weight == 0.1 and cfg.pla.store_points == 100 and cfg.pla.train_points == 20
+    assert cfg.boxinst.warmup_iters == 1000 and cfg.boxinst.color_thresh == 0.3
+
+
+def test_the_lwsis_yaml_uses_the_paper_gcr_rule():
+    cfg = load_config(CONFIGS / "lwsis.yaml")
+    assert (cfg.gcr.mode, cfg.gcr.w_img, cfg.gcr.w_geo, cfg.gcr.tau) == ("combined", 0.15, 0.2, 0.3)
+
+
+@pytest.mark.parametrize("data,key", [
+    ({"fcos": {"focal_alfa": 0.25}}, "fcos.focal_alfa"),
+    ({"varient": "lwsis"}, "varient"),
+    ({"boxinst": {"color_thresh": 1.5}}, "boxinst.color_thresh"),
+    ({"backbone": {"depth": 19}}, "backbone.depth"),
+    ({"backbone": {"width": "wide"}}, "backbone.width"),
+    ({"pla": {"propagate": "yes"}}, "pla.propagate"),
+    ({"pla": {"train_points": 200}}, "pla.train_points"),
+    ({"fcos": {"sizes_of_interest": [64]}}, "fcos.sizes_of_interest"),
+    ({"fpn": {"top_level": 7}}, "fcos.sizes_of_interest"),  # P3..P7 needs four bounds
+    ({"variant": "boxinst_gcr_img", "gcr": {"mode": "combined"}}, "gcr.tau"),
+    ({"variant": "maskrcnn"}, "variant"),
+    ({"condinst": {"mask_branch_levels": ["p4"]}}, "condinst.mask_branch_levels"),
+])
+def test_bad_values_name_the_key(data, key):
+    with pytest.raises(ConfigError) as err:
+        config_from_dict(data)
+    assert err.value.key == key
+    assert key in str(err.value)
+
+
+def test_overrides_and_round_trip(tmp_path):
+    cfg = load_config(CONFIGS / "lwsis.yaml", ["backbone.width=16", "fcos.sizes_of_interest=[32, 96]", "pla.propagate=false"])
+    assert cfg.backbone.width == 16 and cfg.fcos.sizes_of_interest == (32.0, 96.0) and cfg.pla.propagate is False
+    assert config_from_dict(config_to_dict(cfg)) == cfg
+    with pytest.raises(ConfigError):
+        load_config(CONFIGS / "lwsis.yaml", ["fcos.nope=1"])
+
+
+def test_configs_are_frozen_and_default_to_lwsis():
+    cfg = Seg2DConfig()
+    assert cfg.variant == "lwsis" and cfg.num_classes == 10
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.variant = "boxinst"  # type: ignore[misc]
+
+
+def test_pretrained_weights_require_batchnorm_and_width_64():
+    with pytest.raises(ConfigError) as err:
+        config_from_dict({"backbone": {"pretrained": "r18.pth", "norm": "gn", "width": 64}})
+    assert err.value.key == "backbone.norm"
+    with pytest.raises(ConfigError) as err:
+        config_from_dict({"backbone": {"pretrained": "r18.pth", "norm": "frozen_bn", "width": 32}})
+    assert err.value.key == "backbone.width"
