@@ -26,7 +26,7 @@ def image_similarity(features: torch.Tensor, feat_stride: int, coords: torch.Ten
     k, g, _ = coords.shape
     with torch.no_grad():
         f = sample_at_pixels(features.detach()[None], coords.reshape(1, k * g, 2), feat_stride)[0]  # [C, K*G]
-        f = F.normalize(f, dim=0).T.reshape(k, g, -1)
+        f = F.normalize(f, dim=0).T.reshape(k, g, features.shape[0])
         return f @ f.transpose(1, 2)
 
 

@@ -29,7 +29,9 @@ def subsample_points(
     out_c, out_l = [], []
     for value in (1.0, 0.0):
         # Random keys in [0, 1) for members, >= 2 for the rest: the smallest keys are random members.
-        keys = torch.rand((k, s), generator=generator, device=labels.device) + 2.0 * (labels != value)
+        # Draw on the generator's device (a CPU generator may drive a CUDA model), then move.
+        dev = generator.device if generator is not None else labels.device
+        keys = torch.rand((k, s), generator=generator, device=dev).to(labels.device) + 2.0 * (labels != value)
         idx = keys.topk(min(half, s), dim=1, largest=False).indices  # [K, half]
         lab = labels.gather(1, idx)
         out_c.append(coords.gather(1, idx[..., None].expand(-1, -1, 2)))
@@ -62,14 +64,15 @@ def propagate_labels(
         coords [K, S * (1 + M), 2] and labels, the originals first.
     """
     k, s, _ = coords.shape
-    if k == 0 or s == 0:
-        return coords, labels
     r = torch.arange(-radius, radius + 1, device=coords.device, dtype=coords.dtype) * spacing
     oy, ox = torch.meshgrid(r, r, indexing="ij")
     offsets = torch.stack((ox.reshape(-1), oy.reshape(-1)), dim=1)
     offsets = offsets[(offsets != 0).any(dim=1)]  # [M, 2]
     m = offsets.shape[0]
     nb = coords[:, :, None, :] + offsets[None, None]  # [K, S, M, 2]
+    if k == 0 or s == 0:
+        # Same widths as the non-empty case, so images without boxes concatenate with the others.
+        return torch.cat((coords, nb.reshape(k, s * m, 2)), 1), torch.cat((labels, labels.new_full((k, s * m), -1.0)), 1)
     with torch.no_grad():
         fmap = features.detach()[None]
         pts = torch.cat((coords, nb.reshape(k, s * m, 2)), dim=1).reshape(1, -1, 2)

@@ -1,6 +1,8 @@
 """Tiny models and weakly labelled batches shared by the seg2d model and inference tests."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import torch
 
@@ -9,6 +11,7 @@ from seg2d.model import build_model
 from seg2d.pla import pla_labels
 from seg2d.targets import ImageTargets, batch_images
 
+CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "seg2d"
 TINY = [
     "backbone.depth=10", "backbone.width=8", "fpn.channels=16", "fcos.num_convs=1",
     "condinst.mask_branch_channels=16", "condinst.mask_branch_convs=2",
@@ -16,8 +19,7 @@ TINY = [
 
 
 def tiny_config(variant: str = "lwsis", extra: tuple[str, ...] = ()):
-    path = f"configs/seg2d/{variant}.yaml"
-    return load_config(path, [*TINY, *extra])
+    return load_config(CONFIGS / f"{variant}.yaml", [*TINY, *extra])
 
 
 def tiny_model(variant: str = "lwsis", extra: tuple[str, ...] = (), seed: int = 0):

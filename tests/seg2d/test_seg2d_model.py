@@ -218,3 +218,39 @@ def test_images_without_boxes_give_zero_mask_losses_that_touch_all_parameters():
     assert losses["loss_fcos_cls"].item() > 0
     sum(losses.values()).backward()
     assert all(p.grad is not None for p in model.parameters())
+
+
+def test_an_image_without_boxes_does_not_change_the_other_images_mask_losses():
+    from seg2d.targets import ImageTargets
+
+    model = tiny_model()
+    _, batch, sizes, targets = scene()
+    empty = ImageTargets(torch.zeros(0, 4), torch.zeros(0, dtype=torch.long), torch.zeros(0, 100, 2),
+                         torch.zeros(0, 100), torch.zeros(0, 200, 2), torch.zeros(0, 200, 3),
+                         torch.zeros(0, 200, dtype=torch.bool))
+    mixed = model(batch, sizes, [empty, targets[1]], iteration=2000, generator=torch.Generator().manual_seed(0))
+    alone = model(batch[1:], sizes[1:], [targets[1]], iteration=2000, generator=torch.Generator().manual_seed(0))
+    for k in ("loss_prj", "loss_pairwise", "loss_point", "loss_gcr", "loss_fcos_loc", "loss_fcos_ctr"):
+        assert mixed[k].item() == pytest.approx(alone[k].item(), rel=1e-5), k
+
+
+def test_mask_proposals_are_capped_and_spread_over_the_boxes():
+    from seg2d.fcos import FCOSOutputs
+    from seg2d.fcos_targets import FCOSTargets
+    from seg2d.mask_losses import select_proposals
+
+    n = 400
+    gt = torch.full((1, n), -1, dtype=torch.long)
+    gt[0, :300] = torch.arange(300) % 3  # 100 positives for each of 3 boxes
+    quality_logit = torch.linspace(-3, 3, n)
+    out = FCOSOutputs(cls_logits=quality_logit[None, :, None].repeat(1, 1, 10), reg=torch.zeros(1, n, 4),
+                      ctrness=torch.zeros(1, n), params=torch.zeros(1, n, 169), locations=torch.zeros(n, 2),
+                      loc_levels=torch.zeros(n, dtype=torch.long), loc_strides=torch.full((n,), 8.0))
+    targets = FCOSTargets(torch.zeros(1, n, dtype=torch.long), torch.zeros(1, n, 4), gt)
+    im, loc = select_proposals(out, targets, 64)
+    assert (im == 0).all() and len(loc) == 63  # 64 // 3 = 21 per box
+    for g in range(3):
+        mine = loc[gt[0, loc] == g]
+        assert len(mine) == 21
+        # the best 21 of that box's 100 locations (quality grows with the location index here)
+        assert sorted(mine.tolist()) == sorted(torch.arange(g, 300, 3)[-21:].tolist())
