@@ -18,7 +18,9 @@ from .layers import aligned_bilinear
 __all__ = ["DynamicMaskHead", "dynamic_param_layout"]
 
 
-def dynamic_param_layout(in_channels: int = 8, channels: int = 8, num_layers: int = 3, rel_coords: bool = True) -> tuple[list[int], list[int]]:
+def dynamic_param_layout(
+    in_channels: int = 8, channels: int = 8, num_layers: int = 3, rel_coords: bool = True
+) -> tuple[list[int], list[int]]:
     """(weight counts, bias counts) per layer of the dynamic head."""
     c_in = in_channels + (2 if rel_coords else 0)
     weights, biases = [], []
@@ -92,7 +94,8 @@ class DynamicMaskHead(nn.Module):
         p = params.shape[0]
         grid = make_locations([(hf, wf)], [self.feat_stride], mask_feats.device)[0]  # [Hf*Wf, 2]
         if p == 0:
-            return mask_feats.new_zeros((0, 1, hf * self.feat_stride // self.out_stride, wf * self.feat_stride // self.out_stride))
+            up = self.feat_stride // self.out_stride
+            return mask_feats.new_zeros((0, 1, hf * up, wf * up))
         rel = (locations[:, None, :] - grid[None]) / self.soi[levels][:, None, None]  # [P, Hf*Wf, 2]
         x = torch.cat((rel.transpose(1, 2), mask_feats[im_inds].reshape(p, c, hf * wf)), dim=1)  # [P, C+2, Hf*Wf]
         weights, biases = self._split(params)

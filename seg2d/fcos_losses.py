@@ -7,7 +7,9 @@ import torch.nn.functional as F
 __all__ = ["giou_loss", "sigmoid_focal_loss"]
 
 
-def sigmoid_focal_loss(logits: torch.Tensor, targets: torch.Tensor, alpha: float = 0.25, gamma: float = 2.0) -> torch.Tensor:
+def sigmoid_focal_loss(
+    logits: torch.Tensor, targets: torch.Tensor, alpha: float = 0.25, gamma: float = 2.0
+) -> torch.Tensor:
     """Summed focal loss, -alpha_t (1 - p_t)^gamma log p_t, over every element (Lin et al. 2017).
 
     ``alpha`` weighs the positives and 1 - alpha the negatives; alpha < 0 disables the weighting.
@@ -21,7 +23,9 @@ def sigmoid_focal_loss(logits: torch.Tensor, targets: torch.Tensor, alpha: float
     return loss.sum()
 
 
-def giou_loss(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None, eps: float = 1e-7) -> torch.Tensor:
+def giou_loss(
+    pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor | None = None, eps: float = 1e-7
+) -> torch.Tensor:
     """Summed (weighted) 1 - GIoU between two sets of ltrb distances [N, 4] measured from the same locations.
 
     Both boxes share the anchor point, so intersection and enclosing widths are sums of per-side minima and

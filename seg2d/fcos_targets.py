@@ -15,7 +15,9 @@ __all__ = ["FCOSTargets", "assign_targets", "centerness_targets", "level_size_ra
 INF = 1e8
 
 
-def make_locations(shapes: list[tuple[int, int]], strides: list[int], device: torch.device | None = None) -> list[torch.Tensor]:
+def make_locations(
+    shapes: list[tuple[int, int]], strides: list[int], device: torch.device | None = None
+) -> list[torch.Tensor]:
     """(x, y) image coordinates of every location, per level: [H_l * W_l, 2], row-major like ``flatten``."""
     out = []
     for (h, w), s in zip(shapes, strides):

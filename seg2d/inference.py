@@ -75,7 +75,9 @@ def raw_to_outputs(raw: RawPrediction, out_hw: tuple[int, int]) -> Instances:
     return Instances(boxes, raw.detections.scores, raw.detections.classes, masks)
 
 
-def _model_inputs(images: Sequence[np.ndarray], input_scale: float, size_divisibility: int) -> tuple[torch.Tensor, list[tuple[int, int]]]:
+def _model_inputs(
+    images: Sequence[np.ndarray], input_scale: float, size_divisibility: int
+) -> tuple[torch.Tensor, list[tuple[int, int]]]:
     tensors = []
     for im in images:
         if im.ndim != 3 or im.shape[2] != 3 or im.dtype != np.uint8:
@@ -112,7 +114,9 @@ class SegmenterScoreSource:
         self.num_classes = model.fcos.num_classes
 
     @classmethod
-    def from_checkpoint(cls, path: str | Path, input_scale: float = 1.0, batch_size: int = 2, device: str = "cpu") -> "SegmenterScoreSource":
+    def from_checkpoint(
+        cls, path: str | Path, input_scale: float = 1.0, batch_size: int = 2, device: str = "cpu"
+    ) -> "SegmenterScoreSource":
         from .checkpoint import load_checkpoint
 
         model, _cfg = load_checkpoint(path, device)

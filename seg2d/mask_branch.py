@@ -32,7 +32,9 @@ class MaskBranch(nn.Module):
         bias = norm == "none"
         self.refine = nn.ModuleDict(
             {
-                lv: nn.Sequential(nn.Conv2d(in_channels, channels, 3, padding=1, bias=bias), make_norm(norm, channels), nn.ReLU())
+                lv: nn.Sequential(
+                    nn.Conv2d(in_channels, channels, 3, padding=1, bias=bias), make_norm(norm, channels), nn.ReLU()
+                )
                 for lv in self.in_levels
             }
         )

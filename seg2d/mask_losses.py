@@ -121,16 +121,27 @@ class WeakMaskLoss(nn.Module):
             logits, sims[im_inds], bitmasks, cfg.color_thresh, cfg.pairwise_size, cfg.pairwise_dilation
         )
         if self.pla is not None:
-            losses["loss_point"] = self._point_loss(logits, guide_feats, targets, image_sizes, im_inds, gt_glob, iteration, generator)
+            losses["loss_point"] = self._point_loss(logits, guide_feats, targets, image_sizes, gt_glob, iteration,
+                                                    generator)
         if self.gcr is not None:
-            losses["loss_gcr"] = self._gcr_loss(logits, guide_feats, targets, im_inds, gt_glob, iteration)
+            losses["loss_gcr"] = self._gcr_loss(logits, guide_feats, targets, gt_glob, iteration)
         return losses
 
     def _loss_names(self) -> list[str]:
         names = ["loss_prj", "loss_pairwise"]
         return names + (["loss_point"] if self.pla is not None else []) + (["loss_gcr"] if self.gcr is not None else [])
 
-    def _point_loss(self, logits, guide_feats, targets, image_sizes, im_inds, gt_glob, iteration, generator) -> torch.Tensor:
+    def _point_loss(
+        self,
+        logits: torch.Tensor,
+        guide_feats: torch.Tensor,
+        targets: list[ImageTargets],
+        image_sizes: list[tuple[int, int]],
+        gt_glob: torch.Tensor,
+        iteration: int,
+        generator: torch.Generator | None,
+    ) -> torch.Tensor:
+        """PLA point loss of the proposals ([P, Hm, Wm] logits), each through its GT's points."""
         cfg = self.pla
         coords, labels = [], []
         for b, t in enumerate(targets):
@@ -146,7 +157,15 @@ class WeakMaskLoss(nn.Module):
         pl = sample_point_logits(logits[:, None], coords_p, self.mask_stride)
         return cfg.loss_weight * warmup_factor(iteration, cfg.warmup_iters) * point_loss(pl, labels_p)
 
-    def _gcr_loss(self, logits, guide_feats, targets, im_inds, gt_glob, iteration) -> torch.Tensor:
+    def _gcr_loss(
+        self,
+        logits: torch.Tensor,
+        guide_feats: torch.Tensor,
+        targets: list[ImageTargets],
+        gt_glob: torch.Tensor,
+        iteration: int,
+    ) -> torch.Tensor:
+        """GCR loss of the proposals: edges from each GT's nodes (no gradient), nodes read off each mask."""
         cfg = self.gcr
         edges, coords = [], []
         for b, t in enumerate(targets):

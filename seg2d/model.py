@@ -59,7 +59,9 @@ class LWSISModel(nn.Module):
         self.register_buffer("pixel_mean", torch.tensor(PIXEL_MEAN).reshape(1, 3, 1, 1), persistent=False)
         self.register_buffer("pixel_std", torch.tensor(PIXEL_STD).reshape(1, 3, 1, 1), persistent=False)
 
-    def _features(self, images: torch.Tensor, image_sizes: list[tuple[int, int]]) -> tuple[dict[str, torch.Tensor], FCOSOutputs, torch.Tensor]:
+    def _features(
+        self, images: torch.Tensor, image_sizes: list[tuple[int, int]]
+    ) -> tuple[dict[str, torch.Tensor], FCOSOutputs, torch.Tensor]:
         if images.shape[-2] % self.size_divisibility or images.shape[-1] % self.size_divisibility:
             raise ValueError(f"pad images to multiples of {self.size_divisibility} (seg2d.targets.batch_images)")
         valid = torch.zeros_like(images[:, :1])

@@ -137,7 +137,9 @@ def _random_members(is_member: np.ndarray, rng: np.random.Generator) -> tuple[np
     return np.argsort(keys, axis=1, kind="stable"), is_member.sum(axis=1)
 
 
-def sample_balanced(labels: np.ndarray, uv: np.ndarray, num: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def sample_balanced(
+    labels: np.ndarray, uv: np.ndarray, num: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """num/2 positives then num/2 negatives per instance -> coords [K, num, 2] float32, labels [K, num] float32.
 
     Sampled without replacement while there are enough points, then padded by re-drawing random points of

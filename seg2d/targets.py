@@ -58,14 +58,17 @@ class ImageTargets:
     def __post_init__(self) -> None:
         k = self.boxes.shape[0]
         if self.boxes.shape != (k, 4) or self.labels.shape != (k,):
-            raise ValueError(f"boxes must be [K, 4] and labels [K], got {tuple(self.boxes.shape)}, {tuple(self.labels.shape)}")
+            raise ValueError(
+                f"boxes must be [K, 4] and labels [K], got {tuple(self.boxes.shape)}, {tuple(self.labels.shape)}"
+            )
         for f in fields(self)[2:]:
             value = getattr(self, f.name)
             if value is not None and value.shape[0] != k:
                 raise ValueError(f"{f.name} has {value.shape[0]} instances, boxes have {k}")
 
     def to(self, device: torch.device | str) -> "ImageTargets":
-        return replace(self, **{f.name: getattr(self, f.name).to(device) for f in fields(self) if getattr(self, f.name) is not None})
+        moved = {f.name: getattr(self, f.name).to(device) for f in fields(self) if getattr(self, f.name) is not None}
+        return replace(self, **moved)
 
     def scaled(self, factor: float) -> "ImageTargets":
         """The targets of the image resized by ``factor`` (pixel quantities scale; 3D positions do not).

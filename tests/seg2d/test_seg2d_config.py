@@ -51,7 +51,8 @@ def test_bad_values_name_the_key(data, key):
 
 
 def test_overrides_and_round_trip(tmp_path):
-    cfg = load_config(CONFIGS / "lwsis.yaml", ["backbone.width=16", "fcos.sizes_of_interest=[32, 96]", "pla.propagate=false"])
+    overrides = ["backbone.width=16", "fcos.sizes_of_interest=[32, 96]", "pla.propagate=false"]
+    cfg = load_config(CONFIGS / "lwsis.yaml", overrides)
     assert cfg.backbone.width == 16 and cfg.fcos.sizes_of_interest == (32.0, 96.0) and cfg.pla.propagate is False
     assert config_from_dict(config_to_dict(cfg)) == cfg
     with pytest.raises(ConfigError):

@@ -75,7 +75,8 @@ def _torchvision_resnet_keys(depth: int) -> dict[str, tuple[int, ...]]:
                 keys.update({f"{p}.conv1.weight": (planes, inplanes, 3, 3), **bn(f"{p}.bn1", planes),
                              f"{p}.conv2.weight": (planes, planes, 3, 3), **bn(f"{p}.bn2", planes)})
             if b == 0 and (li > 0 or bottleneck):
-                keys.update({f"{p}.downsample.0.weight": (planes * exp, inplanes, 1, 1), **bn(f"{p}.downsample.1", planes * exp)})
+                keys.update({f"{p}.downsample.0.weight": (planes * exp, inplanes, 1, 1),
+                             **bn(f"{p}.downsample.1", planes * exp)})
             inplanes = planes * exp
     keys.update({"fc.weight": (1000, 512 * exp), "fc.bias": (1000,)})
     return keys
