@@ -1,0 +1,53 @@
+"""Provenance for reports: git commit, machine, library versions, and wall-clock timings."""
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+import time
+from contextlib import contextmanager
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Iterator
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def git_commit(root: Path = REPO_ROOT) -> dict:
+    """The checkout's commit and whether uncommitted changes were present (a dirty run says so)."""
+    def run(*args: str) -> str:
+        try:
+            return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=10).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+    commit = run("rev-parse", "HEAD") or "unknown"
+    dirty = bool(run("status", "--porcelain", "--untracked-files=no"))
+    return {"commit": commit, "dirty": dirty}
+
+
+def machine() -> dict:
+    import numpy
+    info = {"host": platform.node(), "platform": platform.platform(), "python": platform.python_version(),
+            "cpu_count": os.cpu_count(), "processor": platform.processor() or platform.machine(),
+            "numpy": numpy.__version__}
+    try:
+        import torch
+        info.update(torch=torch.__version__, torch_threads=torch.get_num_threads(),
+                    cuda=torch.cuda.get_device_name(0) if torch.cuda.is_available() else None)
+    except ImportError:
+        pass
+    return info
+
+
+def now_iso() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+
+
+@contextmanager
+def timed(store: dict, key: str) -> Iterator[None]:
+    """Record the wall time of a block in ``store[key]`` (seconds), even if it raises."""
+    t0 = time.perf_counter()
+    try:
+        yield
+    finally:
+        store[key] = round(time.perf_counter() - t0, 2)
