@@ -122,3 +122,30 @@ def test_batched_nms_keeps_overlapping_boxes_of_different_classes():
     boxes = torch.tensor([[0, 0, 10, 10], [1, 1, 10, 10], [0, 0, 10, 10]], dtype=torch.float32)
     scores = torch.tensor([0.9, 0.8, 0.7])
     assert sorted(batched_nms(boxes, scores, torch.tensor([0, 0, 1]), 0.5).tolist()) == [0, 2]
+
+
+def test_decoding_turns_ltrb_in_strides_into_boxes_and_scores():
+    from seg2d.fcos import FCOSOutputs
+    from seg2d.fcos_postprocess import decode_detections
+
+    locs = make_locations([(4, 4), (2, 2)], [8, 16])
+    loc = torch.cat(locs)
+    levels = torch.cat([torch.zeros(16, dtype=torch.long), torch.ones(4, dtype=torch.long)])
+    n = len(loc)
+    cls = torch.full((1, n, 10), -10.0)
+    reg = torch.zeros(1, n, 4)
+    i = 5  # P3 location (12, 12)
+    cls[0, i, 3] = 2.0
+    reg[0, i] = torch.tensor([1.0, 1.0, 2.0, 2.0])  # in strides of 8
+    j = 16 + 3  # P4 location (24, 24), a second, overlapping box of the same class with a lower score
+    cls[0, j, 3] = 1.0
+    reg[0, j] = torch.tensor([1.25, 1.25, 0.5, 0.5])  # [4, 4, 32, 32]: IoU 576 / 784 = 0.73 with the first
+    out = FCOSOutputs(cls, reg, torch.zeros(1, n), torch.zeros(1, n, 169), loc, levels,
+                      torch.tensor([8.0, 16.0])[levels])
+    det = decode_detections(out, [(32, 32)], score_thresh=0.05, nms_thresh=0.6)[0]
+    assert det.boxes.tolist() == [[4.0, 4.0, 28.0, 28.0]]  # the second box is suppressed
+    assert det.classes.tolist() == [3] and det.levels.tolist() == [0]
+    assert det.scores.item() == pytest.approx(math.sqrt(torch.sigmoid(torch.tensor(2.0)).item() * 0.5), rel=1e-6)
+    # with a lenient NMS threshold both survive, best first
+    det2 = decode_detections(out, [(32, 32)], score_thresh=0.05, nms_thresh=0.99)[0]
+    assert det2.boxes.tolist() == [[4.0, 4.0, 28.0, 28.0], [4.0, 4.0, 32.0, 32.0]]
