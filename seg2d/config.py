@@ -1,12 +1,15 @@
 """Frozen, validated configuration of the LWSIS weak instance segmenter.
 
-Every section validates its own values in ``__post_init__`` and raises :class:`ConfigError` naming the
-field; :mod:`seg2d.config_io` prefixes the section path (``fcos.focal_alpha``) when loading YAML.
+Every section validates its own values in ``__post_init__`` and raises :class:`ConfigError` (the
+project-wide one of :mod:`scenes.config`) naming the field; the shared loader prefixes the section path
+(``fcos.focal_alpha``) and the file.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+
+from scenes.config import ConfigError, require
 
 __all__ = [
     "VARIANTS",
@@ -32,18 +35,7 @@ VARIANTS = (
 )
 
 
-class ConfigError(ValueError):
-    """A bad configuration value; ``key`` is the dotted path of the offending field."""
-
-    def __init__(self, key: str, message: str) -> None:
-        super().__init__(f"{key}: {message}")
-        self.key = key
-        self.message = message
-
-
-def _require(ok: bool, key: str, message: str) -> None:
-    if not ok:
-        raise ConfigError(key, message)
+_require = require
 
 
 def _positive(value: float, key: str) -> None:

@@ -1,7 +1,7 @@
 """What painting calls to get per-pixel class scores: a torch-free protocol (numpy only).
 
 ``painting`` must not import torch, so this module and the ``seg2d`` package ``__init__`` import only
-numpy. The torch implementation is :class:`seg2d.inference.SegmenterScoreSource`.
+numpy and ``scenes`` (numpy only). The torch implementation is :class:`seg2d.inference.SegmenterScoreSource`.
 
 A score map is (1 + 10) x H x W float32, channel 0 background then the nuScenes detection classes in
 CONVENTIONS order, summing to 1 at every pixel, at the resolution of the image it was computed from.
@@ -12,12 +12,11 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from scenes.classes import DETECTION_CLASSES
+
 __all__ = ["CLASS_NAMES", "NUM_CLASSES", "NUM_SCORE_CHANNELS", "ScoreMapSource", "check_score_maps"]
 
-CLASS_NAMES = (
-    "car", "truck", "bus", "trailer", "construction_vehicle",
-    "pedestrian", "motorcycle", "bicycle", "traffic_cone", "barrier",
-)
+CLASS_NAMES = DETECTION_CLASSES  # CONVENTIONS order; one source of truth in scenes
 NUM_CLASSES = len(CLASS_NAMES)
 NUM_SCORE_CHANNELS = 1 + NUM_CLASSES
 

@@ -73,3 +73,11 @@ def test_pretrained_weights_require_batchnorm_and_width_64():
     with pytest.raises(ConfigError) as err:
         config_from_dict({"backbone": {"pretrained": "r18.pth", "norm": "frozen_bn", "width": 32}})
     assert err.value.key == "backbone.width"
+
+
+def test_errors_from_a_yaml_file_name_the_file_and_key(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("variant: lwsis\ngcr:\n  tau: -0.5\n  moed: combined\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(bad)
+    assert err.value.key == "gcr.moed" and "bad.yaml" in str(err.value)
