@@ -158,6 +158,23 @@ class NuScenesWriter:
         self._last_ann[instance_token] = tok
         return tok
 
+    def merge(self, tables: dict[str, list[dict]], source: str | Path | None = None) -> None:
+        """Add the records of another writer with the same namespace (e.g. one scene made by a worker
+        process). Records whose token is already present must be identical (the shared category,
+        sensor and calibration tables); a differing one is a conflict. Chains are not re-linked: each
+        part must hold whole scenes."""
+        for name, records in tables.items():
+            if name not in self.tables:
+                raise DataError(source, name, "unknown table")
+            for r in records:
+                have = self._by_token[name].get(r.get("token"))
+                if have is None:
+                    check_record(name, r, str(source or "<merge>"))
+                    self.tables[name].append(r)
+                    self._by_token[name][r["token"]] = r
+                elif have != r:
+                    raise DataError(source, f"{name}[{r['token']}]", "conflicts with a record already merged")
+
     # ------------------------------------------------------------------------------ files
     def write_points(self, filename: str, points: np.ndarray) -> None:
         save_points(resolve_under(self.dataroot, filename, "filename"), points)

@@ -1,0 +1,72 @@
+"""The camera renderer: one ray per pixel through the real rig's intrinsics, first hits shaded, then the
+sensor: exposure, gamma, vignetting, lens blur, read + shot noise and JPEG.
+
+Rays go through pixel centres at integer (u, v), the OpenCV convention ``scenes.geometry.project_points``
+uses, so a 3D point projected with the rig's calibration lands on the pixel whose ray hit it. Besides
+the image, a render yields per pixel the owner (annotated object index or -1) of the visible surface
+and its camera-frame depth: the occlusion-resolved instance masks and the camera's own depth map.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from scenes.rig import CameraCalib
+from scenes.synthetic.config import CameraConfig
+from scenes.synthetic.layout import GroundRaster
+from scenes.synthetic.mesh import RayWorld
+from scenes.synthetic.shading import Lighting, shade
+
+
+@dataclass
+class Render:
+    image: np.ndarray   # [H, W, 3] uint8 RGB
+    owner: np.ndarray   # [H, W] int32, -1 where no annotated object is visible
+    depth: np.ndarray   # [H, W] float32 camera-frame z of the visible surface (inf = sky)
+
+
+class Camera:
+    def __init__(self, calib: CameraCalib, cfg: CameraConfig):
+        self.calib, self.cfg = calib, cfg
+        self.width, self.height = calib.width, calib.height
+        k = calib.intrinsic
+        u, v = np.meshgrid(np.arange(self.width, dtype=np.float64), np.arange(self.height, dtype=np.float64))
+        d = np.stack([(u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1], np.ones_like(u)], -1).reshape(-1, 3)
+        norm = np.linalg.norm(d, axis=1)
+        self.dirs_cam = d / norm[:, None]          # [H*W, 3] unit rays in the camera frame
+        self.cos = (1.0 / norm).astype(np.float32)  # camera z per unit of ray length
+        yy, xx = np.mgrid[0:self.height, 0:self.width]
+        r2 = ((xx - self.width / 2) ** 2 + (yy - self.height / 2) ** 2) / ((self.width / 2) ** 2 + (self.height / 2) ** 2)
+        self.vignette = (1.0 - 0.22 * r2).astype(np.float32)[..., None]
+
+    def render(self, world: RayWorld, cam2world: np.ndarray, light: Lighting, ground: GroundRaster,
+               rng: np.random.Generator) -> Render:
+        dirs = self.dirs_cam @ cam2world[:3, :3].T
+        origin = cam2world[:3, 3]
+        hits = world.cast(np.broadcast_to(origin, dirs.shape), dirs)
+        radiance, _ = shade(world, hits, origin, dirs, light, ground)
+        h, w = self.height, self.width
+        owner = hits.owner.reshape(h, w).astype(np.int32)
+        owner[~hits.hit.reshape(h, w)] = -1
+        depth = (hits.t * self.cos).reshape(h, w).astype(np.float32)
+        return Render(self.expose(radiance.reshape(h, w, 3), rng), owner, depth)
+
+    def expose(self, radiance: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Linear radiance -> 8-bit RGB through the sensor model."""
+        cfg = self.cfg
+        x = radiance * (1.0 + cfg.exposure_jitter * rng.uniform(-1, 1)) * self.vignette
+        x = x * (1.0 + 0.03 * rng.uniform(-1, 1, 3)).astype(np.float32)       # white balance
+        x = np.clip(x, 0, 1) ** (1 / 2.2) * 255.0
+        if cfg.blur_sigma > 0:
+            x = cv2.GaussianBlur(x.astype(np.float32), (0, 0), cfg.blur_sigma)
+        sigma = np.sqrt(cfg.noise_sigma ** 2 + cfg.shot_noise ** 2 * np.maximum(x, 0))
+        x = x + sigma * rng.standard_normal(x.shape, dtype=np.float32)
+        return np.clip(np.round(x), 0, 255).astype(np.uint8)
+
+    def encode_jpeg(self, image: np.ndarray) -> bytes:
+        ok, buf = cv2.imencode(".jpg", image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, self.cfg.jpeg_quality])
+        if not ok:
+            raise RuntimeError("JPEG encoding failed")
+        return buf.tobytes()

@@ -1,0 +1,130 @@
+"""The dataset job: generate every scene (in worker processes, or one shard of a cluster array), keep one
+"part" file per finished scene, and merge the parts into the nuScenes tables, the masks and the splits.
+
+Resumable and reproducible: a scene's files and part are deterministic functions of (config, seed,
+scene index), every file is written atomically, and a finished scene's part is only reused when its
+config digest matches, so a killed run re-run gives the same bytes as an uninterrupted one. The tables
+are written once all parts exist (by whichever shard finishes last; writes are atomic and identical).
+"""
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+from pathlib import Path
+
+from tqdm import tqdm
+
+from scenes.errors import DataError
+from scenes.fileio import atomic_write_json, read_json
+from scenes.masks import MaskWriter, masks_path
+from scenes.synthetic import TRAIN_SPLIT, VAL_SPLIT, VERSION
+from scenes.synthetic.config import WorldConfig, world_config_from_dict
+from scenes.synthetic.generator import generate_scene, namespace
+from scenes.synthetic.world import scene_name
+from scenes.writer import NuScenesWriter
+
+STATE_DIR = ".synthetic"
+
+
+def _state(out: Path) -> Path:
+    return out / STATE_DIR
+
+
+def part_path(out: Path, cfg: WorldConfig, index: int) -> Path:
+    return _state(out) / "parts" / f"{scene_name(cfg, index)}.json"
+
+
+def _check_manifest(out: Path, cfg: WorldConfig, seed: int) -> None:
+    path = _state(out) / "manifest.json"
+    want = {"config": cfg.to_dict(), "seed": int(seed), "digest": cfg.digest(), "version": VERSION}
+    if path.is_file():
+        have = read_json(path, "synthetic manifest")
+        if have.get("digest") != want["digest"] or have.get("seed") != want["seed"]:
+            raise DataError(path, "digest", f"{out} holds a world of another config or seed "
+                                            f"({have.get('digest')}, seed {have.get('seed')}); use a new --out")
+    else:
+        atomic_write_json(path, want, indent=1)
+
+
+def _part_done(path: Path, digest: str) -> bool:
+    if not path.is_file():
+        return False
+    try:
+        with open(path, "rb") as f:
+            return json.load(f).get("digest") == digest
+    except (json.JSONDecodeError, OSError):
+        return False
+
+
+def _work(args) -> dict:
+    cfg_dict, seed, index, out = args
+    cfg = world_config_from_dict(cfg_dict)
+    part = generate_scene(cfg, seed, index, out, VERSION)
+    part["digest"] = cfg.digest()
+    seconds = part["stats"].pop("seconds")  # keep the part deterministic: timings go to the caller only
+    atomic_write_json(part_path(Path(out), cfg, index), part, indent=None)
+    return {"name": part["name"], "seconds": seconds, **part["stats"]}
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    try:
+        i, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise DataError(None, "--shard", f"expected i/n (e.g. 0/4), got {text!r}") from None
+    if not (n >= 1 and 0 <= i < n):
+        raise DataError(None, "--shard", f"need 0 <= i < n, got {text!r}")
+    return i, n
+
+
+def generate_dataset(cfg: WorldConfig, seed: int, out: str | Path, workers: int = 1,
+                     shard: tuple[int, int] = (0, 1), progress: bool = True) -> dict:
+    """Generate (or finish) the world under ``out``. Returns a summary with per-scene stats and whether
+    the tables were written (False while other shards still have scenes to make)."""
+    out = Path(out)
+    _check_manifest(out, cfg, seed)
+    digest = cfg.digest()
+    mine = [i for i in range(cfg.num_scenes) if i % shard[1] == shard[0]]
+    todo = [i for i in mine if not _part_done(part_path(out, cfg, i), digest)]
+    jobs = [(cfg.to_dict(), int(seed), i, str(out)) for i in todo]
+    stats = []
+    bar = tqdm(total=len(mine), initial=len(mine) - len(todo), desc=f"world {cfg.name}", unit="scene",
+               disable=not progress)
+    if workers > 1 and len(jobs) > 1:
+        ctx = mp.get_context("spawn")  # open3d's thread pools do not survive a fork
+        with ctx.Pool(min(workers, len(jobs)), initializer=_init_worker) as pool:
+            for s in pool.imap_unordered(_work, jobs):
+                stats.append(s)
+                bar.update(1)
+    else:
+        for j in jobs:
+            stats.append(_work(j))
+            bar.update(1)
+    bar.close()
+    done = all(_part_done(part_path(out, cfg, i), digest) for i in range(cfg.num_scenes))
+    if done:
+        merge_parts(cfg, seed, out)
+    return {"generated": sorted(stats, key=lambda s: s["name"]), "tables_written": done,
+            "dataroot": str(out), "version": VERSION}
+
+
+def _init_worker() -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def merge_parts(cfg: WorldConfig, seed: int, out: Path) -> Path:
+    """Merge every scene's part into the tables, ``instance_masks.json`` and ``splits.json``."""
+    w = NuScenesWriter(out, VERSION, namespace(cfg, seed))
+    masks = MaskWriter()
+    names = []
+    for i in range(cfg.num_scenes):
+        path = part_path(out, cfg, i)
+        part = read_json(path, "scene part")
+        w.merge(part["tables"], path)
+        other = MaskWriter()
+        other.images, other.annotations = part["masks"]["images"], part["masks"]["annotations"]
+        masks.extend(other)
+        names.append(part["name"])
+    root = w.write(splits={TRAIN_SPLIT: names[:cfg.train_scenes], VAL_SPLIT: names[cfg.train_scenes:]})
+    masks.write(masks_path(out, VERSION))
+    return root
