@@ -16,6 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from scenes.config import ConfigError  # noqa: E402
 from scenes.errors import DataError  # noqa: E402
 from scenes.synthetic import VAL_SPLIT, VERSION  # noqa: E402
 from scenes.synthetic.config import load_world_config  # noqa: E402
@@ -51,7 +52,7 @@ def main(argv=None) -> int:
             from scenes.synthetic.preview import write_preview
             split = VAL_SPLIT if cfg.val_scenes else None
             print("preview:", write_preview(args.out, VERSION, args.preview, args.preview_sample, split))
-    except DataError as e:
+    except (DataError, ConfigError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     return 0

@@ -5,18 +5,12 @@ go through the same checks. The presets live in ``configs/world/{tiny,quick,benc
 """
 from __future__ import annotations
 
-import dataclasses
-import hashlib
-import json
-import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
-
-import yaml
+from typing import Iterable, Mapping
 
 from scenes.classes import DETECTION_CLASSES
-from scenes.errors import DataError
+from scenes.config import ConfigError, build, config_hash, load_config, require, to_dict  # noqa: F401
 
 # nuScenes trainval annotation shares of the 10 detection classes (per cent, rounded). Car dominates,
 # then pedestrian, barrier, traffic cone and truck; the other five are rare.
@@ -25,15 +19,7 @@ NUSCENES_CLASS_SHARES = {"car": 43.7, "truck": 7.8, "bus": 1.4, "trailer": 2.2, 
                          "barrier": 13.5}
 
 
-class ConfigError(DataError):
-    def __init__(self, key: str, problem: str, path: str | Path | None = None):
-        super().__init__(path, key, problem)
-        self.key = key
-
-
-def _check(cond: bool, key: str, problem: str) -> None:
-    if not cond:
-        raise ConfigError(key, problem)
+_check = require
 
 
 @dataclass(frozen=True)
@@ -65,9 +51,9 @@ class LidarConfig:
     max_range_m: float = 100.0
     range_noise_m: float = 0.02         # HDL-32E: +-2 cm
     dropout: float = 0.01               # random missing returns
-    min_return_energy: float = 0.0025   # reflectivity * cos / (r / 10 m)^2 below this -> no return
+    min_return_energy: float = 0.0004   # reflectivity * cos / (r / 10 m)^2 below this -> no return
     glass_pass_prob: float = 0.6        # a beam hitting glass goes through with this probability
-    intensity_noise: float = 0.08       # relative
+    intensity_noise: float = 0.15       # relative
     no_return_points: bool = True       # write rays without a return as points near the sensor, like nuScenes
     ego_body: bool = True               # the ego roof shadows the low rings (their hits fall within 1 m)
 
@@ -166,80 +152,18 @@ class WorldConfig:
         return self.train_scenes + self.val_scenes
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        return to_dict(self)
 
     def digest(self) -> str:
         """A hash of the resolved config: generated parts are reused only when it matches."""
-        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()[:16]
+        return config_hash(self)
 
 
 # ------------------------------------------------------------------------------------------- loading
-def _build(cls: type, data: Any, prefix: str) -> Any:
-    if not isinstance(data, Mapping):
-        raise ConfigError(prefix.rstrip(".") or "<root>", f"must be a mapping, got {data!r}")
-    hints = typing.get_type_hints(cls)
-    names = [f.name for f in dataclasses.fields(cls)]
-    kwargs = {}
-    for key, value in data.items():
-        if key not in names:
-            raise ConfigError(f"{prefix}{key}", f"unknown key (known: {', '.join(names)})")
-        hint = hints[key]
-        dotted = f"{prefix}{key}"
-        if dataclasses.is_dataclass(hint):
-            kwargs[key] = _build(hint, value if value is not None else {}, dotted + ".")
-        elif hint is bool:
-            if not isinstance(value, bool):
-                raise ConfigError(dotted, f"must be true or false, got {value!r}")
-            kwargs[key] = value
-        elif hint is int:
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ConfigError(dotted, f"must be an integer, got {value!r}")
-            kwargs[key] = value
-        elif hint is float:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(dotted, f"must be a number, got {value!r}")
-            kwargs[key] = float(value)
-        elif hint is str:
-            if not isinstance(value, str):
-                raise ConfigError(dotted, f"must be a string, got {value!r}")
-            kwargs[key] = value
-        else:  # pragma: no cover - a field type this loader does not know is a programming error
-            raise TypeError(f"unsupported config field type {hint!r} for {dotted}")
-    try:
-        return cls(**kwargs)
-    except ConfigError as e:
-        raise ConfigError(f"{prefix}{e.key}", e.problem) from None
-
-
-def apply_overrides(data: dict, overrides: Iterable[str]) -> dict:
-    """Apply ``a.b=value`` strings (values parsed as YAML scalars) to a nested dict, returning a copy."""
-    out = json.loads(json.dumps(data))
-    for item in overrides:
-        if "=" not in item:
-            raise ConfigError(item, "an override must look like key.sub=value")
-        key, raw = item.split("=", 1)
-        node = out
-        parts = key.strip().split(".")
-        for p in parts[:-1]:
-            node = node.setdefault(p, {})
-            if not isinstance(node, dict):
-                raise ConfigError(key, f"{p!r} is not a section")
-        node[parts[-1]] = yaml.safe_load(raw)
-    return out
-
-
 def world_config_from_dict(data: Mapping | None) -> WorldConfig:
-    return _build(WorldConfig, data or {}, "")
+    return build(WorldConfig, data or {})
 
 
 def load_world_config(path: str | Path, overrides: Iterable[str] = ()) -> WorldConfig:
-    """Read a world YAML, apply ``--set`` overrides, validate. Errors name the file and the key."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "config", "file not found")
-    with open(path) as f:
-        data = yaml.safe_load(f) or {}
-    try:
-        return world_config_from_dict(apply_overrides(data, overrides))
-    except ConfigError as e:
-        raise ConfigError(e.key, e.problem, path) from None
+    """Read a world YAML, apply ``--set`` overrides, validate. Errors name the file and the dotted key."""
+    return load_config(path, WorldConfig, overrides)

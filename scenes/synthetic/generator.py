@@ -62,6 +62,7 @@ class KeyframeDebug:
     owner: np.ndarray
     renders: dict = field(default_factory=dict)      # camera -> Render
     cam_tokens: dict = field(default_factory=dict)   # camera -> sample_data token
+    ann_owner: dict = field(default_factory=dict)    # sample_annotation token -> object index
 
 
 def generate_scene(cfg: WorldConfig, seed: int, index: int, dataroot: str | Path, version: str,
@@ -136,7 +137,8 @@ def generate_scene(cfg: WorldConfig, seed: int, index: int, dataroot: str | Path
         far = (np.abs(key_pts[:, 0]) >= 1.0) | (np.abs(key_pts[:, 1]) >= 1.0)
         stats["keyframe_returns"].append(int(far.sum()))
         if debug:
-            debug_out.append(KeyframeDebug(sample, key_pts, key_owner, renders, cam_tokens))
+            debug_out.append(KeyframeDebug(sample, key_pts, key_owner, renders, cam_tokens,
+                                           {tok: i for i, tok in ann_tokens.items()}))
     stats["seconds"] = time.perf_counter() - t_start
     part = {"name": world.name, "tables": w.tables, "masks": {"images": masks.images, "annotations": masks.annotations},
             "stats": stats}

@@ -57,14 +57,26 @@ def _part_done(path: Path, digest: str) -> bool:
         return False
 
 
-def _work(args) -> dict:
+def _work(args, debug: bool = False) -> dict:
     cfg_dict, seed, index, out = args
     cfg = world_config_from_dict(cfg_dict)
-    part = generate_scene(cfg, seed, index, out, VERSION)
+    part = generate_scene(cfg, seed, index, out, VERSION, debug=debug)
+    extra = {k: part.pop(k) for k in ("debug", "world") if k in part}
     part["digest"] = cfg.digest()
     seconds = part["stats"].pop("seconds")  # keep the part deterministic: timings go to the caller only
     atomic_write_json(part_path(Path(out), cfg, index), part, indent=None)
-    return {"name": part["name"], "seconds": seconds, **part["stats"]}
+    return {"name": part["name"], "seconds": seconds, **part["stats"], **extra}
+
+
+def sweep_leftovers(out: Path) -> int:
+    """Remove the temporary files a killed run left behind (``atomic_path`` names them ``.NAME.*.tmp``)."""
+    n = 0
+    for dirpath, _, files in os.walk(out):
+        for f in files:
+            if f.startswith(".") and f.endswith(".tmp"):
+                os.remove(os.path.join(dirpath, f))
+                n += 1
+    return n
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -78,11 +90,16 @@ def parse_shard(text: str) -> tuple[int, int]:
 
 
 def generate_dataset(cfg: WorldConfig, seed: int, out: str | Path, workers: int = 1,
-                     shard: tuple[int, int] = (0, 1), progress: bool = True) -> dict:
+                     shard: tuple[int, int] = (0, 1), progress: bool = True, debug: bool = False) -> dict:
     """Generate (or finish) the world under ``out``. Returns a summary with per-scene stats and whether
-    the tables were written (False while other shards still have scenes to make)."""
+    the tables were written (False while other shards still have scenes to make). ``debug`` (one
+    worker only) keeps each generated scene's world and per-keyframe renders in the stats."""
     out = Path(out)
+    if debug and workers > 1:
+        raise ValueError("debug output needs workers=1")
     _check_manifest(out, cfg, seed)
+    if shard[1] == 1:  # with several shards, another one may be writing right now
+        sweep_leftovers(out)
     digest = cfg.digest()
     mine = [i for i in range(cfg.num_scenes) if i % shard[1] == shard[0]]
     todo = [i for i in mine if not _part_done(part_path(out, cfg, i), digest)]
@@ -98,7 +115,7 @@ def generate_dataset(cfg: WorldConfig, seed: int, out: str | Path, workers: int 
                 bar.update(1)
     else:
         for j in jobs:
-            stats.append(_work(j))
+            stats.append(_work(j, debug))
             bar.update(1)
     bar.close()
     done = all(_part_done(part_path(out, cfg, i), digest) for i in range(cfg.num_scenes))

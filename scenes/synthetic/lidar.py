@@ -14,12 +14,15 @@ from __future__ import annotations
 import numpy as np
 
 from scenes.synthetic.config import LidarConfig
-from scenes.synthetic.materials import GLASS, REFLECTIVITY, RETRO
-from scenes.synthetic.mesh import Hits, RayWorld
+from scenes.synthetic.materials import GLASS, MAT, REFLECTIVITY, RETRO
+from scenes.synthetic.mesh import RayWorld
+from scenes.synthetic.shading import band_mask, local_coords
 
-# The ego roof in the LiDAR frame (x right, y forward): a plane 0.35 m below the sensor.
-ROOF_DROP, ROOF_HALF_X, ROOF_HALF_Y = 0.35, 0.8, 0.95
+# The ego roof in the LiDAR frame (x right, y forward): a plane 0.45 m below the sensor. Like the real
+# sensor, which is too close to it for a valid return, blocked beams come back as no-return points.
+ROOF_DROP, ROOF_HALF_X, ROOF_HALF_Y = 0.45, 0.72, 1.2
 NO_RETURN_RANGE = 0.4
+BANDED = (MAT["cone"], MAT["bollard"])
 
 
 class Lidar:
@@ -64,22 +67,25 @@ class Lidar:
         rng_m = travelled + t                                                      # range along the beam
         cos_inc = np.abs(np.einsum("ij,ij->i", hits.normal, d_w))
         refl = REFLECTIVITY[hits.material]
-        retro = RETRO[hits.material]
+        retro = RETRO[hits.material].copy()
+        banded = np.flatnonzero(np.isin(hits.material, BANDED) & np.isfinite(rng_m))
+        if len(banded):  # the white bands of cones and bollards are retro-reflective sheeting
+            p = origin + d_w[banded] * rng_m[banded, None]
+            _, _, lz, _, _, h = local_coords(world, hits.frame[banded], p)
+            retro[banded] = band_mask(hits.material[banded], lz, h)
         energy = np.where(retro, 1.0, refl * np.maximum(cos_inc, 0.02)) / np.maximum(rng_m / 10.0, 0.1) ** 2
         ok = (np.isfinite(rng_m) & (rng_m <= cfg.max_range_m) & (rng.random(n) >= cfg.dropout)
               & (energy >= cfg.min_return_energy * rng.uniform(0.5, 1.5, n)))
         rng_m = np.where(ok, rng_m + rng.normal(0, cfg.range_noise_m, n), NO_RETURN_RANGE)
-        inten = np.where(retro, rng.uniform(0.45, 1.0, n), refl * (0.25 + 0.75 * cos_inc))
+        inten = np.where(retro, rng.uniform(0.4, 1.0, n), 0.75 * refl * (0.1 + 0.9 * cos_inc))
         inten = np.clip(255 * inten * (1 + cfg.intensity_noise * rng.standard_normal(n)), 0, 255)
         owner = np.where(ok, hits.owner, -2)
-        if cfg.ego_body:  # the roof: a hit before anything else, inside the 1 m square the readers drop
+        if cfg.ego_body:  # beams the roof blocks
             t_roof = np.where(d_l[:, 2] < 0, -ROOF_DROP / np.minimum(d_l[:, 2], -1e-9), np.inf)
-            on = ((np.abs(d_l[:, 0] * t_roof) < ROOF_HALF_X) & (np.abs(d_l[:, 1] * t_roof) < ROOF_HALF_Y)
-                  & (t_roof < np.where(ok, rng_m, np.inf)))
-            rng_m = np.where(on, t_roof, rng_m)
-            inten = np.where(on, 255 * 0.2 * np.abs(d_l[:, 2]), inten)
+            on = (np.abs(d_l[:, 0] * t_roof) < ROOF_HALF_X) & (np.abs(d_l[:, 1] * t_roof) < ROOF_HALF_Y)
+            ok &= ~on
+            rng_m = np.where(on, NO_RETURN_RANGE, rng_m)
             owner = np.where(on, -2, owner)
-            ok |= on
         inten = np.where(ok, np.round(inten), 0.0)
         pts = np.empty((n, 5), np.float32)
         pts[:, :3] = d_l * rng_m[:, None]

@@ -16,10 +16,10 @@ T_NONE, T_NOISE, T_TILES, T_WINDOWS, T_BRICK, T_BANDS, T_STRIPES, T_RIBS, T_HAZA
 _M = [
     # name            base rgb              src tex        refl  retro glass spec  emit
     ("ground",        (0.2, 0.2, 0.2),      0, T_NONE,     0.08, 0, 0, 0.0, 0.0),  # resolved by the ground raster
-    ("asphalt",       (0.20, 0.20, 0.21),   0, T_NOISE,    0.07, 0, 0, 0.0, 0.0),
+    ("asphalt",       (0.20, 0.20, 0.21),   0, T_NOISE,    0.12, 0, 0, 0.0, 0.0),
     ("lane_paint",    (0.85, 0.85, 0.82),   0, T_NOISE,    0.45, 0, 0, 0.0, 0.0),
     ("lane_yellow",   (0.80, 0.62, 0.15),   0, T_NOISE,    0.40, 0, 0, 0.0, 0.0),
-    ("sidewalk",      (0.58, 0.56, 0.53),   0, T_TILES,    0.16, 0, 0, 0.0, 0.0),
+    ("sidewalk",      (0.58, 0.56, 0.53),   0, T_TILES,    0.20, 0, 0, 0.0, 0.0),
     ("curb",          (0.66, 0.66, 0.64),   0, T_NOISE,    0.20, 0, 0, 0.0, 0.0),
     ("grass",         (0.22, 0.38, 0.14),   0, T_FOLIAGE,  0.30, 0, 0, 0.0, 0.0),
     ("facade",        (0.6, 0.6, 0.6),      1, T_WINDOWS,  0.18, 0, 0, 0.0, 0.0),

@@ -116,33 +116,47 @@ def discs(length: float, width: float, margin: float) -> tuple[np.ndarray, np.nd
 
 
 class CollisionWorld:
-    """BEV discs of everything placed so far, on a coarse time grid; rejects overlapping newcomers."""
+    """BEV discs of everything placed so far, on a coarse time grid; rejects overlapping newcomers.
+
+    Each disc also keeps the box its centre sweeps over the scene, so a newcomer is compared only with
+    the few discs whose swept boxes come near its own.
+    """
 
     def __init__(self, times: np.ndarray):
         self.sample = np.linspace(0, len(times) - 1, min(len(times), 81)).astype(np.int64)
         self.centres = np.zeros((len(self.sample), 0, 2))
         self.radii = np.zeros(0)
         self.groups = np.zeros(0, np.int64)
+        self.bounds = np.zeros((0, 4))  # swept [xmin, ymin, xmax, ymax] per disc, radius included
 
     def _discs(self, traj: Trajectory, length: float, width: float, margin: float):
         xs, r = discs(length, width, margin)
         xy, yaw = traj.xy[self.sample], traj.yaw[self.sample]
         c = xy[:, None, :] + xs[None, :, None] * np.stack([np.cos(yaw), np.sin(yaw)], 1)[:, None, :]
-        return c, r
+        b = np.concatenate([c.min(0) - r[:, None], c.max(0) + r[:, None]], axis=1)  # [m, 4]
+        return c, r, b
 
     def free(self, traj: Trajectory, length: float, width: float, margin: float = 0.25, group: int = -1) -> bool:
         if not len(self.radii):
             return True
-        c, r = self._discs(traj, length, width, margin)
-        others = self.groups != group if group >= 0 else np.ones(len(self.radii), bool)
-        d = np.linalg.norm(c[:, :, None, :] - self.centres[:, None, others, :], axis=-1)  # [T, m, N]
-        return bool((d.min(axis=0) >= r[:, None] + self.radii[None, others]).all())
+        c, r, b = self._discs(traj, length, width, margin)
+        lo, hi = b[:, :2].min(0), b[:, 2:].max(0)
+        near = ((self.bounds[:, 0] <= hi[0]) & (self.bounds[:, 2] >= lo[0]) & (self.bounds[:, 1] <= hi[1])
+                & (self.bounds[:, 3] >= lo[1]))
+        if group >= 0:
+            near &= self.groups != group
+        if not near.any():
+            return True
+        diff = c[:, :, None, :] - self.centres[:, None, near, :]                     # [T, m, K, 2]
+        d2 = (diff ** 2).sum(-1).min(0)                                               # [m, K]
+        return bool((d2 >= (r[:, None] + self.radii[None, near]) ** 2).all())
 
     def add(self, traj: Trajectory, length: float, width: float, margin: float = 0.25, group: int = -1) -> None:
-        c, r = self._discs(traj, length, width, margin)
+        c, r, b = self._discs(traj, length, width, margin)
         self.centres = np.concatenate([self.centres, c], axis=1)
         self.radii = np.concatenate([self.radii, r])
         self.groups = np.concatenate([self.groups, np.full(len(r), group, np.int64)])
+        self.bounds = np.concatenate([self.bounds, b])
 
     def try_add(self, traj: Trajectory, length: float, width: float, margin: float = 0.25, group: int = -1) -> bool:
         if self.free(traj, length, width, margin, group):
