@@ -17,13 +17,15 @@ import math
 import platform
 import statistics
 import subprocess
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from det3d.eval.boxes import DetectionBoxes, GroundTruth, RackBoxes
 from det3d.eval.config import CVPR_2019
-from det3d.eval.constants import ATTRIBUTE_ID, DETECTION_NAMES, NO_ATTRIBUTE
+from det3d.eval.constants import ATTRIBUTE_ID, NO_ATTRIBUTE
 from det3d.eval.evaluate import evaluate
 from det3d.eval.filtering import filter_boxes
 from det3d.eval.matching import accumulate
@@ -91,11 +93,9 @@ def devkit_run(gt: GroundTruth, pred: DetectionBoxes) -> tuple[dict, float, floa
     from nuscenes.eval.common.config import config_factory
     from nuscenes.eval.detection.evaluate import DetectionEval
 
-    import sys
-    from pathlib import Path
-
+    # The test oracle drives the devkit without a NuScenes DB; it lives beside the tests.
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "det3d" / "eval"))
-    from _eval_oracle import FakeNusc, devkit_filter, to_eval_boxes  # the test oracle
+    from _eval_oracle import FakeNusc, devkit_filter, to_eval_boxes
 
     ego = {t: tuple(gt.ego_xyz[i]) for i, t in enumerate(gt.sample_tokens)}
     racks = {t: [] for t in gt.sample_tokens}
