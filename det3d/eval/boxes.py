@@ -95,7 +95,12 @@ class DetectionBoxes:
 
     def select(self, keep: np.ndarray) -> "DetectionBoxes":
         """The rows picked by a boolean mask (N,) or an index array, same sample index space."""
-        return DetectionBoxes(self.sample_tokens, *[getattr(self, f)[keep] for f, _, _ in _BOX_FIELDS])
+        keep = np.asarray(keep)
+        if keep.dtype == bool and keep.shape != (len(self),):
+            raise ValueError(f"select: mask of shape {keep.shape} for {len(self)} boxes")
+        # One index array for all fields: cheaper than applying a boolean mask ten times.
+        idx = np.flatnonzero(keep) if keep.dtype == bool else keep
+        return DetectionBoxes(self.sample_tokens, *[getattr(self, f).take(idx, axis=0) for f, _, _ in _BOX_FIELDS])
 
     def reindexed(self, sample_tokens: Sequence[str]) -> "DetectionBoxes":
         """The same rows, in the same order, indexed into another sample list (it must cover ours)."""
