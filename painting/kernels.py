@@ -1,0 +1,349 @@
+"""numba kernels of the paint op: projection + bounds + occlusion + gather + camera combine in one pass.
+
+Design (measured in scripts/bench_painting.py, docs/BENCHMARKS.md):
+- float32 arithmetic throughout (points are float32; pixel error from float32 matrices stays < 1e-3 px),
+  one reciprocal per projection, no temporaries: a point is read once and its 16 output floats written once.
+- Work is split into chunks of ``CHUNK`` points interleaved over the threads (load balance: points behind
+  all cameras are cheap). Inside a chunk the loop runs camera-outer so that each camera's score map is
+  fetched from the typed list once per chunk and its gathers stay local; a per-thread scratch holds the
+  (up to V) score rows of every point of the chunk until the cameras are combined.
+- Exact IEEE operation order, no ``fastmath`` reassociation or FMA contraction: the benchmark's numpy
+  reference reproduces the outputs bit for bit, and results do not depend on the machine's vector width.
+- float16 score maps are read in place as uint16 bit patterns and widened exactly by LLVM's half -> float
+  conversion (numba has no float16 type; on x86 this is the F16C instruction).
+- Camera combination is a function of the *set* of score rows, never of camera order: the candidate rows
+  are ranked by a total order on values (lower background first, then higher class scores
+  lexicographically), and ``mean`` sums in that rank order.
+"""
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+from numba import prange, types
+from llvmlite import ir
+from numba.extending import intrinsic, overload
+
+NS = 11            # score channels: background + 10 classes
+CHUNK = 512        # points per work item
+BIG = np.float32(3.0e38)
+
+POLICY_MAX_FOREGROUND, POLICY_MEAN, POLICY_ELEMENTWISE_MAX = 0, 1, 2
+
+
+
+@intrinsic
+def _half_bits_to_f32(typingctx, h):
+    """uint16 float16 bits -> float32, exactly: LLVM's fpext from half (one vcvtph2ps with F16C)."""
+    if not (isinstance(h, types.Integer) and h.bitwidth == 16):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.fpext(builder.bitcast(args[0], ir.HalfType()), ir.FloatType())
+    return types.float32(h), codegen
+
+
+@intrinsic
+def _address_as_pointer(typingctx, address, proto):
+    """An int64 data address -> a typed pointer to elements of ``proto``'s dtype.
+
+    The maps are passed as addresses (the caller keeps the arrays alive for the call) because numba's
+    typed List costs ~1 s of uncacheable compilation in every new process, and a tuple of arrays would
+    compile the kernel once per camera count.
+    """
+    ptr_t = types.CPointer(proto.dtype)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], context.get_value_type(ptr_t))
+    return ptr_t(address, proto), codegen
+
+
+def to_f32(x):  # pragma: no cover - replaced by the overload inside numba code
+    raise NotImplementedError
+
+
+@overload(to_f32, inline="always")
+def _to_f32_overload(x):
+    if isinstance(x, types.Integer):   # a float16 bit pattern held as uint16
+        return lambda x: _half_bits_to_f32(x)
+    return lambda x: np.float32(x)
+
+
+@nb.njit(inline="always")
+def _project_chunk(xs, ys, zs, m, mats, v, width, height, min_depth, dz, du, dw, ok):
+    """Camera depth, u + 0.5, v + 0.5 and in-view flag of ``m`` points, branch-free so LLVM vectorises it.
+
+    In view: depth > min_depth (NaN-safe: NaN points are never in view) and the pixel
+    (floor(v + 0.5), floor(u + 0.5)) inside the image. The operation order here is the contract the
+    benchmark's numpy reference reproduces exactly.
+    """
+    one = np.float32(1.0)
+    half = np.float32(0.5)
+    zero = np.float32(0.0)
+    a0, a1, a2, a3 = mats[v, 0], mats[v, 1], mats[v, 2], mats[v, 3]
+    b0, b1, b2, b3 = mats[v, 4], mats[v, 5], mats[v, 6], mats[v, 7]
+    c0, c1, c2, c3 = mats[v, 8], mats[v, 9], mats[v, 10], mats[v, 11]
+    for il in range(m):
+        x, y, z = xs[il], ys[il], zs[il]
+        d = c0 * x + c1 * y + c2 * z + c3
+        inv = one / d
+        uh = (a0 * x + a1 * y + a2 * z + a3) * inv + half
+        wh = (b0 * x + b1 * y + b2 * z + b3) * inv + half
+        fu = np.floor(uh)
+        fw = np.floor(wh)
+        dz[il] = d
+        du[il] = uh
+        dw[il] = wh
+        ok[il] = (d > min_depth) & (fu >= zero) & (fu < width) & (fw >= zero) & (fw < height)
+
+
+@nb.njit(inline="always")
+def _better(rows, a, b, i):
+    """Row a ranks strictly before row b: lower background, then higher class scores in channel order."""
+    if rows[i, a, 0] != rows[i, b, 0]:
+        return rows[i, a, 0] < rows[i, b, 0]
+    for c in range(1, NS):
+        if rows[i, a, c] != rows[i, b, c]:
+            return rows[i, a, c] > rows[i, b, c]
+    return False
+
+
+@nb.njit(inline="always")
+def _load_chunk(points, i0, m, xs, ys, zs):
+    for il in range(m):
+        xs[il] = points[i0 + il, 0]
+        ys[il] = points[i0 + il, 1]
+        zs[il] = points[i0 + il, 2]
+
+
+@nb.njit(fastmath=True, cache=True)
+def _chunk_box(xs, ys, zs, m, box):
+    """box[:] = centre (3) and half-extent (3) of the chunk's axis-aligned bounding box, float64.
+
+    fastmath lets the min/max reductions vectorise (4x faster). It can only mishandle NaN/inf coordinates,
+    whose points are never in view; the box then holds a NaN/inf and ``_box_outside`` culls nothing.
+    """
+    x0 = x1 = xs[0]
+    y0 = y1 = ys[0]
+    z0 = z1 = zs[0]
+    for il in range(1, m):
+        x0 = min(x0, xs[il])
+        x1 = max(x1, xs[il])
+        y0 = min(y0, ys[il])
+        y1 = max(y1, ys[il])
+        z0 = min(z0, zs[il])
+        z1 = max(z1, zs[il])
+    box[0] = 0.5 * (np.float64(x0) + np.float64(x1))
+    box[1] = 0.5 * (np.float64(y0) + np.float64(y1))
+    box[2] = 0.5 * (np.float64(z0) + np.float64(z1))
+    box[3] = 0.5 * (np.float64(x1) - np.float64(x0))
+    box[4] = 0.5 * (np.float64(y1) - np.float64(y0))
+    box[5] = 0.5 * (np.float64(z1) - np.float64(z0))
+
+
+@nb.njit(inline="always")
+def _box_outside(planes, v, box):
+    """True when the box lies wholly outside one of camera v's 5 frustum half-spaces (planes[v, k] . p > 0
+    inside), with a margin far above float32 rounding, so culling never changes a result."""
+    if not np.isfinite(box[0] + box[1] + box[2] + box[3] + box[4] + box[5]):
+        return False
+    for k in range(5):
+        a, b, c, e = planes[v, k, 0], planes[v, k, 1], planes[v, k, 2], planes[v, k, 3]
+        best = a * box[0] + b * box[1] + c * box[2] + e + abs(a) * box[3] + abs(b) * box[4] + abs(c) * box[5]
+        scale = abs(a) * (abs(box[0]) + box[3]) + abs(b) * (abs(box[1]) + box[4]) + abs(c) * (abs(box[2]) + box[5]) + abs(e)
+        if best < -1e-4 * scale - 1e-6:
+            return True
+    return False
+
+
+@nb.njit(parallel=True, cache=True)
+def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, proto, min_depth,
+                 policy,
+                 use_occ, zbuf, zoff, zgw, cell, rel_tol, abs_tol, nthreads, out, seen, occluded, bad):
+    """Paint ``points`` [N, 5] into ``out`` [N, 16] (see ``painting.paint.paint``).
+
+    mats [V, 12] the top three rows of each lidar2img; planes [V, 5, 4] float64 frustum half-spaces (chunks
+    wholly outside one are skipped for that camera: most chunk/camera pairs); bounds [V, 2] image (W, H); mscale [V, 2] map pixels
+    per image pixel (sx, sy); mshape [V, 2] map (h, w); mstride [V, 3] element strides (channel, row, col)
+    into camera v's flat map buffer of ``map_len[v]`` elements at address ``map_addr[v]``, of ``proto``'s
+    dtype (uint16 float16 bits, or float32); zbuf the dilated z-buffers (flat, camera v at zoff[v], width zgw[v]).
+    seen / occluded [N] get bit v set when camera v paints / is refused by the occlusion filter; bad[v] is
+    set when camera v's map holds a pixel that is negative, not finite or sums to <= 0 (that pixel is skipped).
+    """
+    n = points.shape[0]
+    nv = mats.shape[0]
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    occ_scale = one + rel_tol
+    nchunks = (n + CHUNK - 1) // CHUNK
+    nthreads = min(nthreads, max(nchunks, 1))   # an argument: get_num_threads() would block caching
+    for t in prange(nthreads):
+        rows = np.empty((CHUNK, max(nv, 1), NS), np.float32)
+        cnt = np.empty(CHUNK, np.int64)
+        sbits = np.empty(CHUNK, np.int64)
+        obits = np.empty(CHUNK, np.int64)
+        xs = np.empty(CHUNK, np.float32)
+        ys = np.empty(CHUNK, np.float32)
+        zs = np.empty(CHUNK, np.float32)
+        dz = np.empty(CHUNK, np.float32)
+        du = np.empty(CHUNK, np.float32)
+        dw = np.empty(CHUNK, np.float32)
+        ok = np.empty(CHUNK, np.bool_)
+        rsum = np.empty((CHUNK, max(nv, 1)), np.float32)
+        acc = np.empty(NS, np.float32)
+        order = np.empty(max(nv, 1), np.int64)
+        box = np.empty(6, np.float64)
+        for ch in range(t, nchunks, nthreads):
+            i0 = ch * CHUNK
+            m = min(n, i0 + CHUNK) - i0
+            cnt[:m] = 0
+            sbits[:m] = 0
+            obits[:m] = 0
+            _load_chunk(points, i0, m, xs, ys, zs)
+            _chunk_box(xs, ys, zs, m, box)
+            for v in range(nv):
+                if _box_outside(planes, v, box):
+                    continue
+                mv = nb.carray(_address_as_pointer(map_addr[v], proto), (map_len[v],))
+                width, height = bounds[v, 0], bounds[v, 1]
+                sx, sy = mscale[v, 0], mscale[v, 1]
+                mh, mw = mshape[v, 0], mshape[v, 1]
+                sc, sr, scol = mstride[v, 0], mstride[v, 1], mstride[v, 2]
+                _project_chunk(xs, ys, zs, m, mats, v, width, height, min_depth, dz, du, dw, ok)
+                for il in range(m):
+                    if not ok[il]:
+                        continue
+                    d = dz[il]
+                    if use_occ:
+                        iu = np.int64(np.floor(du[il]))
+                        iw = np.int64(np.floor(dw[il]))
+                        zc = zbuf[zoff[v] + (iw // cell[v]) * zgw[v] + iu // cell[v]]
+                        if d > zc * occ_scale + abs_tol:
+                            obits[il] |= 1 << v
+                            continue
+                    mc = min(np.int64(np.floor(du[il] * sx)), mw - 1)
+                    mr = min(np.int64(np.floor(dw[il] * sy)), mh - 1)
+                    base = mr * sr + mc * scol
+                    k = cnt[il]
+                    s = zero
+                    neg = False
+                    for c in range(NS):
+                        val = to_f32(mv[base + c * sc])
+                        neg |= val < zero
+                        rows[il, k, c] = val
+                        s += val
+                    if neg or not (s > zero and s <= BIG):   # NaN/inf make s fail too
+                        bad[v] = 1
+                        continue
+                    rsum[il, k] = s
+                    cnt[il] = k + 1
+                    sbits[il] |= 1 << v
+            for il in range(m):
+                i = i0 + il
+                for c in range(5):
+                    out[i, c] = points[i, c]
+                seen[i] = sbits[il]
+                occluded[i] = obits[il]
+                k = cnt[il]
+                if k == 0:
+                    for c in range(NS):
+                        out[i, 5 + c] = zero
+                    continue
+                if k == 1:                  # the common case: one camera, its row renormalised to sum 1
+                    inv = one / rsum[il, 0]
+                    for c in range(NS):
+                        out[i, 5 + c] = rows[il, 0, c] * inv
+                    continue
+                for j in range(k):
+                    inv = one / rsum[il, j]
+                    for c in range(NS):
+                        rows[il, j, c] = rows[il, j, c] * inv
+                if policy == POLICY_MAX_FOREGROUND:
+                    best = 0
+                    for j in range(1, k):
+                        if _better(rows, j, best, il):
+                            best = j
+                    for c in range(NS):
+                        out[i, 5 + c] = rows[il, best, c]
+                elif policy == POLICY_MEAN:
+                    for j in range(k):                     # insertion sort by rank: order-independent sum
+                        order[j] = j
+                        q = j
+                        while q > 0 and _better(rows, order[q], order[q - 1], il):
+                            order[q], order[q - 1] = order[q - 1], order[q]
+                            q -= 1
+                    for c in range(NS):
+                        acc[c] = rows[il, order[0], c]
+                    for j in range(1, k):
+                        for c in range(NS):
+                            acc[c] += rows[il, order[j], c]
+                    kf = np.float32(k)
+                    for c in range(NS):
+                        out[i, 5 + c] = acc[c] / kf
+                else:                                      # elementwise max, renormalised
+                    s = zero
+                    for c in range(NS):
+                        mx = rows[il, 0, c]
+                        for j in range(1, k):
+                            mx = max(mx, rows[il, j, c])
+                        acc[c] = mx
+                        s += mx
+                    inv = one / s
+                    for c in range(NS):
+                        out[i, 5 + c] = acc[c] * inv
+
+
+@nb.njit(parallel=True, cache=True)
+def zbuffer_kernel(points, mats, bounds, min_depth, cell, zoff, zgw, zbuf):
+    """Per-camera minimum depth over the points in each cell of ``cell[v]`` x ``cell[v]`` image pixels."""
+    n = points.shape[0]
+    nchunks = (n + CHUNK - 1) // CHUNK
+    for v in prange(mats.shape[0]):
+        o, gw, cv = zoff[v], zgw[v], cell[v]
+        width, height = bounds[v, 0], bounds[v, 1]
+        xs = np.empty(CHUNK, np.float32)
+        ys = np.empty(CHUNK, np.float32)
+        zs = np.empty(CHUNK, np.float32)
+        dz = np.empty(CHUNK, np.float32)
+        du = np.empty(CHUNK, np.float32)
+        dw = np.empty(CHUNK, np.float32)
+        ok = np.empty(CHUNK, np.bool_)
+        for ch in range(nchunks):
+            i0 = ch * CHUNK
+            m = min(n, i0 + CHUNK) - i0
+            _load_chunk(points, i0, m, xs, ys, zs)
+            _project_chunk(xs, ys, zs, m, mats, v, width, height, min_depth, dz, du, dw, ok)
+            for il in range(m):
+                if ok[il]:
+                    d = dz[il]
+                    j = o + (np.int64(np.floor(dw[il])) // cv) * gw + np.int64(np.floor(du[il])) // cv
+                    if d < zbuf[j]:
+                        zbuf[j] = d
+
+
+@nb.njit(parallel=True, cache=True)
+def min_filter_kernel(zbuf, zoff, zgw, zgh, rx, ry, out):
+    """Separable (2 rx + 1) x (2 ry + 1) min filter of every camera's z-buffer (edges clamp)."""
+    for v in prange(zoff.shape[0]):
+        o, gw, gh = zoff[v], zgw[v], zgh[v]
+        tmp = np.empty(gw * gh, np.float32)
+        for r in range(gh):
+            for c in range(gw):
+                mn = BIG
+                for d in range(max(0, c - rx), min(gw, c + rx + 1)):
+                    mn = min(mn, zbuf[o + r * gw + d])
+                tmp[r * gw + c] = mn
+        for r in range(gh):
+            for c in range(gw):
+                mn = BIG
+                for d in range(max(0, r - ry), min(gh, r + ry + 1)):
+                    mn = min(mn, tmp[d * gw + c])
+                out[o + r * gw + c] = mn
+
+
+@nb.njit(cache=True)
+def decode_half_kernel(bits):
+    """uint16 float16 bit patterns -> float32 with the kernels' decoder (tested against numpy)."""
+    out = np.empty(bits.shape[0], np.float32)
+    for i in range(bits.shape[0]):
+        out[i] = to_f32(bits[i])
+    return out

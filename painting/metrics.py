@@ -1,0 +1,98 @@
+"""Painting accuracy against ground-truth 3D boxes (diagnostics, tests, docs/PAINTING.md numbers).
+
+The ground-truth channel of a point is 1 + the class of the box that contains it (the first, if boxes
+overlap), else 0 (background). "Seen" means painted by at least one camera (scores sum > 0).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from scenes.classes import SCORE_CHANNELS
+from scenes.geometry import points_in_boxes
+from scenes.structures import Boxes3D
+
+
+def gt_channels(points: np.ndarray, boxes: Boxes3D) -> tuple[np.ndarray, np.ndarray]:
+    """([N] ground-truth channel per point, [N, M] point-in-box matrix)."""
+    inside = points_in_boxes(points[:, :3], boxes.centers, boxes.sizes, boxes.yaws)
+    gt = np.zeros(len(points), np.int64)
+    any_in = inside.any(axis=1)
+    gt[any_in] = 1 + boxes.labels[inside[any_in].argmax(axis=1)]
+    return gt, inside
+
+
+def painting_accuracy(painted: np.ndarray, gt: np.ndarray) -> dict[str, float]:
+    """Point-level agreement of the argmax channel with ``gt`` over the seen points.
+
+    fg_seen: fraction of object points seen; fg_recall: seen object points painted their class;
+    fg_precision: seen points painted a class that are that class's; bg_bleed: seen background points
+    painted some class; per-class recall as ``recall/<class>``.
+    """
+    scores = painted[:, 5:]
+    seen = scores.sum(axis=1) > 0
+    pred = np.where(seen, scores.argmax(axis=1), -1)
+    fg = gt > 0
+    out = {
+        "points": float(len(gt)), "seen": float(seen.mean()) if len(gt) else 0.0,
+        "fg_points": float(fg.sum()), "fg_seen": _ratio((fg & seen).sum(), fg.sum()),
+        "fg_recall": _ratio((fg & seen & (pred == gt)).sum(), (fg & seen).sum()),
+        "fg_precision": _ratio((seen & (pred > 0) & (pred == gt)).sum(), (seen & (pred > 0)).sum()),
+        "bg_bleed": _ratio((~fg & seen & (pred > 0)).sum(), (~fg & seen).sum()),
+    }
+    for k in range(1, len(SCORE_CHANNELS)):
+        m = seen & (gt == k)
+        if m.any():
+            out[f"recall/{SCORE_CHANNELS[k]}"] = _ratio((m & (pred == k)).sum(), m.sum())
+    return out
+
+
+def per_box_accuracy(painted: np.ndarray, inside: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per box: (fraction of its seen points whose argmax is its class (nan if none seen), seen count)."""
+    scores = painted[:, 5:]
+    seen = scores.sum(axis=1) > 0
+    pred = scores.argmax(axis=1)
+    frac = np.full(inside.shape[1], np.nan)
+    count = np.zeros(inside.shape[1], np.int64)
+    for j in range(inside.shape[1]):
+        m = inside[:, j] & seen
+        count[j] = m.sum()
+        if count[j]:
+            frac[j] = (pred[m] == labels[j] + 1).mean()
+    return frac, count
+
+
+def _ratio(a, b) -> float:
+    return float(a) / float(b) if b else float("nan")
+
+
+def sweep_gt_channels(points: np.ndarray, boxes: Boxes3D) -> np.ndarray:
+    """[N] ground-truth channel per point with each box moved back to the point's sweep time.
+
+    A point with time lag tau was measured at t_key - tau, when an object of velocity v (keyframe LiDAR
+    frame, nan counted as 0) stood at centre - v * tau: this is the object's own point at that time.
+    """
+    gt = np.zeros(len(points), np.int64)
+    vel = np.nan_to_num(boxes.velocities)
+    for lag in np.unique(points[:, 4]):
+        sel = np.flatnonzero(points[:, 4] == lag)
+        centers = boxes.centers.copy()
+        centers[:, :2] -= vel * float(lag)
+        inside = points_in_boxes(points[sel, :3], centers, boxes.sizes, boxes.yaws)
+        hit = inside.any(axis=1)
+        gt[sel[hit]] = 1 + boxes.labels[inside[hit].argmax(axis=1)]
+    return gt
+
+
+def moving_mask(points: np.ndarray, boxes: Boxes3D, min_speed: float = 1.0) -> np.ndarray:
+    """[N] points that belong (at their own sweep time) to a box moving faster than ``min_speed`` m/s."""
+    vel = np.nan_to_num(boxes.velocities)
+    fast = np.linalg.norm(vel, axis=1) > min_speed
+    out = np.zeros(len(points), bool)
+    if not fast.any():
+        return out
+    for lag in np.unique(points[:, 4]):
+        sel = np.flatnonzero(points[:, 4] == lag)
+        centers = boxes.centers[fast].copy()
+        centers[:, :2] -= vel[fast] * float(lag)
+        out[sel] = points_in_boxes(points[sel, :3], centers, boxes.sizes[fast], boxes.yaws[fast]).any(axis=1)
+    return out

@@ -1,0 +1,153 @@
+#!/usr/bin/env python
+"""Paint every sample of a split with camera class scores and write a painted store (painting.store).
+
+    scripts/paint_dataset.py --data DIR --version V --split S (--seg CKPT | --oracle | --scores DIR) --out DIR
+        [--nsweeps 10] [--min-distance 1.0] [--workers K] [--shard i/n] [--config configs/painting/default.yaml]
+        [--set occlusion.enabled=true] [--preview PNG [--preview-token TOKEN]]
+
+Score sources: --seg a seg2d checkpoint (seg2d.inference.SegmenterScoreSource, torch); --oracle the ground-truth
+masks DATAROOT/VERSION/instance_masks.json (the "oracle painting" row only); --scores a score-map directory
+(painting.sources: DIR/score_maps.json + DIR/<camera sample_data token>.npy float16 (11, h, w)).
+--data may also be a folder holding one exported keyframe (sample.json, as ../shared/realdata/nuscenes_sample);
+then --version/--split are not needed and nsweeps is 1.
+
+Resumable: rerun the same command after a kill; finished samples whose configuration hash matches are skipped and
+the result is byte-identical to an uninterrupted run. --preview writes a PNG of the 6 camera images with the
+painted points of one sample (the split's first unless --preview-token) coloured by argmax class.
+"""
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import sys
+from pathlib import Path
+from typing import Any, Mapping
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+from painting.config import ConfigError, load_paint_config  # noqa: E402
+from painting.job import SAMPLE_JSON, DatasetSpec, PaintJob, run_job  # noqa: E402
+from painting.sources import DirectorySource, OracleSource, file_sha256  # noqa: E402
+from scenes.errors import DataError  # noqa: E402
+from scenes.structures import Sample  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_CONFIG = REPO / "configs" / "painting" / "default.yaml"
+
+
+class Seg2DSource:
+    """painting's ScoreSource over seg2d's image-based ScoreMapSource (seg2d.score_source): this adapter lives
+    in scripts/ because painting must not import seg2d or torch."""
+
+    def __init__(self, checkpoint: str | Path, input_scale: float = 1.0, device: str = "cpu"):
+        from seg2d.inference import SegmenterScoreSource
+        self.checkpoint = Path(checkpoint)
+        if not self.checkpoint.is_file():
+            raise DataError(self.checkpoint, "--seg", "checkpoint not found")
+        self.input_scale = float(input_scale)
+        self.seg = SegmenterScoreSource.from_checkpoint(self.checkpoint, input_scale=input_scale, device=device)
+        self._sha = file_sha256(self.checkpoint)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "seg2d", "checkpoint": str(self.checkpoint.resolve()), "checkpoint_sha256": self._sha,
+                "input_scale": self.input_scale}
+
+    def score_maps(self, sample: Sample) -> Mapping[str, np.ndarray]:
+        names = list(sample.cameras)
+        maps = self.seg.score_maps([sample.cameras[n].image for n in names])
+        return dict(zip(names, maps))
+
+
+def parse_shard(text: str) -> tuple[int, int]:
+    try:
+        i, n = (int(x) for x in text.split("/"))
+    except ValueError:
+        raise DataError(None, "--shard", f"expected i/n, got {text!r}") from None
+    return i, n
+
+
+def write_preview(spec: DatasetSpec, out: Path, png: Path, token: str | None, min_depth: float) -> Path:
+    import cv2
+
+    from painting.preview import render_preview
+    from painting.store import PaintedStore
+    from scenes.fileio import atomic_write_bytes
+
+    store = PaintedStore(out)
+    dataset = spec.open()
+    token = token or dataset.tokens[0]
+    painted = store.load(token)
+    mosaic, captions = render_preview(dataset.load(token), painted, min_depth=min_depth)
+    bgr = cv2.cvtColor(mosaic, cv2.COLOR_RGB2BGR)
+    for text, x, y in captions:
+        cv2.putText(bgr, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(bgr, text, (x, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
+    ok, data = cv2.imencode(".png", bgr)
+    if not ok:
+        raise DataError(png, "--preview", "PNG encoding failed")
+    atomic_write_bytes(png, data.tobytes())
+    return png
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", required=True, help="dataroot (or a folder with one exported sample.json)")
+    ap.add_argument("--version", help="dataset version, e.g. v1.0-mini or v1.0-synthetic")
+    ap.add_argument("--split", help="split name (official, DATAROOT/VERSION/splits.json, or a split file)")
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--seg", metavar="CKPT", help="seg2d checkpoint")
+    src.add_argument("--oracle", action="store_true", help="ground-truth masks (oracle row only)")
+    src.add_argument("--scores", metavar="DIR", help="score-map directory")
+    ap.add_argument("--out", required=True, help="painted store to write")
+    ap.add_argument("--nsweeps", type=int, default=10, help="LiDAR sweeps per sample incl. the keyframe")
+    ap.add_argument("--min-distance", type=float, default=1.0, help="drop points within this |x|,|y| square")
+    ap.add_argument("--workers", type=int, default=0, help="worker processes (0: paint in this process)")
+    ap.add_argument("--shard", default="0/1", help="i/n: paint the i-th of n slices of the split")
+    ap.add_argument("--config", default=str(DEFAULT_CONFIG), help="painting YAML (policy, occlusion)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
+    ap.add_argument("--oracle-stride", type=int, default=1, help="oracle score-map stride (1: full resolution)")
+    ap.add_argument("--seg-input-scale", type=float, default=1.0, help="seg2d input resize factor")
+    ap.add_argument("--device", default="cpu", help="seg2d device (cpu or cuda)")
+    ap.add_argument("--preview", metavar="PNG", help="write a PNG overlay of one painted sample")
+    ap.add_argument("--preview-token", help="sample token to preview (default: the split's first)")
+    ap.add_argument("--throttle", type=float, default=0.0, help="seconds to sleep after each sample")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+    try:
+        data = Path(args.data)
+        if (data / "sample.json").is_file() and args.version in (None, SAMPLE_JSON):
+            spec = DatasetSpec(str(data), SAMPLE_JSON, None, nsweeps=1, min_distance=args.min_distance)
+        else:
+            if not args.version:
+                raise DataError(data, "--version", "required for a nuScenes-schema dataroot")
+            spec = DatasetSpec(str(data), args.version, args.split, args.nsweeps, args.min_distance)
+        cfg = load_paint_config(args.config, args.set)
+        if args.seg:
+            factory = functools.partial(Seg2DSource, args.seg, args.seg_input_scale, args.device)
+        elif args.oracle:
+            if spec.version == SAMPLE_JSON:
+                raise DataError(data, "--oracle", "an exported keyframe has no instance masks")
+            factory = functools.partial(OracleSource, spec.dataroot, spec.version, args.oracle_stride)
+        else:
+            factory = functools.partial(DirectorySource, args.scores)
+        job = PaintJob(spec, args.out, cfg, factory, workers=args.workers, shard=parse_shard(args.shard),
+                       progress=not args.quiet, throttle_s=args.throttle)
+        report = run_job(job)
+        summary = {"out": str(Path(args.out).resolve()), "samples": report.total, "shard_samples": report.shard_tokens,
+                   "skipped": report.skipped, "painted": report.painted, "config_hash": report.config_hash,
+                   "wall_s": round(report.seconds, 2)}
+        if args.preview:
+            summary["preview"] = str(write_preview(spec, Path(args.out), Path(args.preview), args.preview_token,
+                                                   cfg.min_depth))
+        print(json.dumps(summary))
+    except (DataError, ConfigError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
