@@ -100,7 +100,7 @@ def test_prediction_sample_order_decides_ties_like_the_devkit():
 
 def test_runtime_does_not_import_the_devkit():
     code = ("import sys, numpy as np\n"
-            "import det3d.eval, det3d.eval.plots\n"
+            "import det3d.eval, det3d.eval.plots, det3d.eval.gt_loader\n"
             "from det3d.eval import *\n"
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in {'nuscenes', 'pyquaternion', 'shapely'})\n"
             "print(bad)\n")
