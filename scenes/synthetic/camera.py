@@ -35,18 +35,18 @@ class Camera:
         u, v = np.meshgrid(np.arange(self.width, dtype=np.float64), np.arange(self.height, dtype=np.float64))
         d = np.stack([(u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1], np.ones_like(u)], -1).reshape(-1, 3)
         norm = np.linalg.norm(d, axis=1)
-        self.dirs_cam = d / norm[:, None]          # [H*W, 3] unit rays in the camera frame
+        self.dirs_cam = (d / norm[:, None]).astype(np.float32)  # [H*W, 3] unit rays in the camera frame
         self.cos = (1.0 / norm).astype(np.float32)  # camera z per unit of ray length
         yy, xx = np.mgrid[0:self.height, 0:self.width]
         r2 = ((xx - self.width / 2) ** 2 + (yy - self.height / 2) ** 2) / ((self.width / 2) ** 2 + (self.height / 2) ** 2)
         self.vignette = (1.0 - 0.22 * r2).astype(np.float32)[..., None]
 
     def render(self, world: RayWorld, cam2world: np.ndarray, light: Lighting, ground: GroundRaster,
-               rng: np.random.Generator) -> Render:
-        dirs = self.dirs_cam @ cam2world[:3, :3].T
+               rng: np.random.Generator, shadow=None) -> Render:
+        dirs = np.einsum("ij,kj->ik", self.dirs_cam, cam2world[:3, :3].astype(np.float32))  # BLAS is slow at K=3
         origin = cam2world[:3, 3]
         hits = world.cast(np.broadcast_to(origin, dirs.shape), dirs)
-        radiance, _ = shade(world, hits, origin, dirs, light, ground)
+        radiance, _ = shade(world, hits, origin, dirs, light, ground, shadow)
         h, w = self.height, self.width
         owner = hits.owner.reshape(h, w).astype(np.int32)
         owner[~hits.hit.reshape(h, w)] = -1

@@ -24,7 +24,8 @@ from scenes.synthetic.camera import Camera
 from scenes.synthetic.config import WorldConfig
 from scenes.synthetic.lidar import Lidar
 from scenes.synthetic.mesh import RayWorld
-from scenes.synthetic.world import SceneWorld, build_world, dynamic_mesh, scene_rng, static_mesh
+from scenes.synthetic.world import (SceneWorld, build_world, dynamic_mesh, scene_rng, shadows_at, static_mesh,
+                                    static_shadows)
 from scenes.writer import NuScenesWriter
 
 SURFACE_SAMPLES = 48
@@ -79,6 +80,7 @@ def generate_scene(cfg: WorldConfig, seed: int, index: int, dataroot: str | Path
     scene_tok = w.add_scene(world.name, log, f"synthetic {cfg.name} scene, seed {seed}")
     lidar, cams = Lidar(cfg.lidar), {c: Camera(rig.cameras[c], cfg.camera) for c in CAMERAS}
     static = static_mesh(world)
+    shadow_map = static_shadows(world)
     masks = MaskWriter()
     rng_l, rng_c = scene_rng(seed, index, "lidar"), scene_rng(seed, index, "camera")
     rng_v = scene_rng(seed, index, "visibility")
@@ -116,7 +118,8 @@ def generate_scene(cfg: WorldConfig, seed: int, index: int, dataroot: str | Path
             rays = RayWorld(static, dynamic_mesh(world, t))
             pose_tok, e2g = _pose_record(w, t_cam, world.ego2global(t_cam), f"{world.name}-{name}")
             cam2world = e2g @ rig.cameras[name].sensor2ego
-            r = cams[name].render(rays, cam2world, world.light, world.layout.ground, rng_c)
+            r = cams[name].render(rays, cam2world, world.light, world.layout.ground, rng_c,
+                                  shadows_at(world, shadow_map, t))
             fname = f"samples/{name}/{world.name}__{name}__{t_cam}.jpg"
             w.write_file(fname, cams[name].encode_jpeg(r.image))
             cam_tokens[name] = w.add_sample_data(sample, pose_tok, cam_cs[name], t_cam, fname, True,

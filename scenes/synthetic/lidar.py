@@ -49,7 +49,7 @@ class Lidar:
         d_l = self.directions(rng.uniform(0, 2 * np.pi))                          # [N, 3]
         n = len(d_l)
         rot, origin = lidar2world[:3, :3], lidar2world[:3, 3]
-        d_w = d_l @ rot.T
+        d_w = np.einsum("ij,kj->ik", d_l, rot)  # = d_l @ rot.T (BLAS is slow at K=3)
         hits = world.cast(np.broadcast_to(origin, (n, 3)), d_w)
         t = hits.t.astype(np.float64)
         travelled = np.zeros(n)

@@ -218,28 +218,34 @@ class RayWorld:
 
     def __init__(self, static: SceneMesh, dynamic: SceneMesh, nthreads: int = 1):
         self.static, self.dynamic, self.nthreads = static, dynamic, nthreads
-        self.frames = np.concatenate([static.frames, dynamic.frames])
+        self.frames = np.concatenate([static.frames, dynamic.frames]).astype(np.float32)
         self.frame_colors = np.concatenate([static.frame_colors, dynamic.frame_colors])
         self.frame_seed = np.concatenate([static.frame_seed, dynamic.frame_seed])
-        self._offset = len(static.frames)
+        n0 = len(static.triangles)
+        self._n_static = n0
+        # per-triangle tables of both meshes, dynamic after static; the last row answers misses
+        self.tri_material = np.concatenate([static.tri_material, dynamic.tri_material, [0]]).astype(np.int16)
+        self.tri_owner = np.concatenate([static.tri_owner, dynamic.tri_owner, [-1]]).astype(np.int32)
+        self.tri_frame = np.concatenate([static.tri_frame, dynamic.tri_frame + len(static.frames), [0]]).astype(np.int32)
 
     def cast(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
-        t0, p0, n0 = self.static.cast(origins, dirs, self.nthreads)
-        t1, p1, n1 = self.dynamic.cast(origins, dirs, self.nthreads)
-        dyn = t1 < t0
-        t = np.where(dyn, t1, t0)
-        normal = np.where(dyn[:, None], n1, n0)
-        n = len(t)
-        material = np.zeros(n, np.int16)
-        owner = np.full(n, -1, np.int32)
-        frame = np.zeros(n, np.int32)
-        s = ~dyn & (p0 >= 0)
-        if s.any():
-            material[s] = self.static.tri_material[p0[s]]
-            owner[s] = self.static.tri_owner[p0[s]]
-            frame[s] = self.static.tri_frame[p0[s]]
-        if dyn.any():
-            material[dyn] = self.dynamic.tri_material[p1[dyn]]
-            owner[dyn] = self.dynamic.tri_owner[p1[dyn]]
-            frame[dyn] = self.dynamic.tri_frame[p1[dyn]] + self._offset
-        return Hits(t, normal, material, owner, frame)
+        n = len(dirs)
+        rays = np.empty((n, 6), np.float32)
+        rays[:, :3] = origins
+        rays[:, 3:] = dirs
+        tensor = o3d.core.Tensor(rays)
+        t, prim, normal = self._one(self.static, tensor, n)
+        if len(self.dynamic.triangles):
+            t1, p1, n1 = self._one(self.dynamic, tensor, n)
+            dyn = t1 < t
+            t = np.where(dyn, t1, t)
+            prim = np.where(dyn, p1 + self._n_static, prim)
+            normal = np.where(dyn[:, None], n1, normal)
+        prim = np.where(np.isfinite(t), prim, len(self.tri_material) - 1)
+        return Hits(t, normal, self.tri_material[prim], self.tri_owner[prim], self.tri_frame[prim])
+
+    def _one(self, mesh: SceneMesh, tensor, n: int):
+        if not len(mesh.triangles):
+            return np.full(n, np.inf, np.float32), np.zeros(n, np.int64), np.zeros((n, 3), np.float32)
+        out = mesh.scene.cast_rays(tensor, nthreads=self.nthreads)
+        return out["t_hit"].numpy(), out["primitive_ids"].numpy().astype(np.int64), out["primitive_normals"].numpy()

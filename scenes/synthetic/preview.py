@@ -72,3 +72,67 @@ def write_preview(dataroot: str | Path, version: str, out_png: str | Path, sampl
     out_png = Path(out_png)
     atomic_write_bytes(out_png, cv2.imencode(".png", out)[1].tobytes())
     return out_png
+
+
+CATALOGUE_ROWS = (("car", "truck", "bus", "trailer", "construction_vehicle"),
+                  ("pedestrian", "motorcycle", "bicycle", "traffic_cone", "barrier", "pedestrian", "bicycle"),
+                  ("pole", "sign", "bollard", "bin", "container", "low_wall", "container"))
+
+
+def _catalogue_row(kinds, rng, width):
+    from scenes.rig import nuscenes_rig
+    from scenes.synthetic.camera import Camera
+    from scenes.synthetic.catalogue import MEAN_LWH, make_distractor, make_object
+    from scenes.synthetic.config import CameraConfig
+    from scenes.synthetic.layout import GroundRaster
+    from scenes.synthetic.materials import MAT
+    from scenes.synthetic.mesh import MeshAccumulator, RayWorld
+    from scenes.synthetic.shading import Lighting
+    acc = MeshAccumulator()
+    f0 = acc.add_frame((0, 0, 0), 0.0, (1, 1, 1))
+    acc.add(np.array([[-500, -500, 0], [500, -500, 0], [500, 500, 0], [-500, 500, 0]], float),
+            np.array([[0, 1, 2], [0, 2, 3]]), np.full(2, MAT["sidewalk"], np.int16), (0, 0, 0), 0.0, -1, f0)
+    x, top = 0.0, 1.0
+    for k, kind in enumerate(kinds):
+        if kind in MEAN_LWH:
+            m = make_object(rng, kind, rider=kind in ("bicycle", "motorcycle") and k < 4)
+        else:
+            m = make_distractor(rng, kind)
+        length = m.size[0] if kind == "barrier" else m.size[1]
+        x += max(length, 0.6) / 2 + 0.6
+        yaw = np.pi / 2 if kind == "barrier" else 0.0
+        pos = (x, 0.0, m.size[2] / 2)
+        fr = acc.add_frame(pos, yaw, m.size, m.colors, 31 * k + 3)
+        acc.add(m.vertices, m.triangles, m.materials, pos, yaw, k, fr)
+        x += max(length, 0.6) / 2
+        top = max(top, m.size[2])
+    world = RayWorld(acc.build(), MeshAccumulator().build())
+    cfg = CameraConfig(width=width, height=width * 9 // 16, noise_sigma=0.0, shot_noise=0.0, exposure_jitter=0.0)
+    calib = nuscenes_rig(cfg.width, cfg.height).cameras["CAM_FRONT"]
+    cam = Camera(calib, cfg)
+    half_fov = np.arctan(cfg.width / 2 / calib.intrinsic[0, 0])
+    dist = 0.55 * (x + 1.0) / np.tan(half_fov)
+    eye = np.array([x / 2, -dist, 0.6 * top + 0.5])
+    fwd = np.array([0.0, dist, 0.4 * top - eye[2]])
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, [0, 0, 1.0])
+    right /= np.linalg.norm(right)
+    cam2world = np.eye(4)
+    cam2world[:3, :3] = np.stack([right, np.cross(fwd, right), fwd], axis=1)
+    cam2world[:3, 3] = eye
+    sun = np.array([0.3, -0.5, 0.81]) / np.linalg.norm([0.3, -0.5, 0.81])
+    light = Lighting(sun, np.array([1.0, 0.95, 0.85]), np.array([0.36, 0.42, 0.52]), np.array([0.25, 0.42, 0.75]),
+                     np.array([0.72, 0.80, 0.90]), 1e4)
+    ground = GroundRaster(np.full((1, 1), MAT["sidewalk"], np.uint8), -1e6, -1e6, 1.0)
+    img = cam.render(world, cam2world, light, ground, rng).image
+    h = img.shape[0]
+    return cv2.cvtColor(img[int(0.3 * h):int(0.75 * h)], cv2.COLOR_RGB2BGR)
+
+
+def write_catalogue(out_png: str | Path, seed: int = 0, width: int = 1600) -> Path:
+    """Every class (top two rows) and distractor (bottom row) side by side, rendered like a camera sees
+    them: the appearance cues that separate the classes that are confusable in sparse LiDAR."""
+    rng = np.random.default_rng(seed)
+    img = np.concatenate([_catalogue_row(r, rng, width) for r in CATALOGUE_ROWS], axis=0)
+    atomic_write_bytes(Path(out_png), cv2.imencode(".png", img)[1].tobytes())
+    return Path(out_png)

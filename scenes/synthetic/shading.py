@@ -40,7 +40,7 @@ class Lighting:
         """Sky radiance for unit directions [N, 3]."""
         a = np.clip(d[:, 2], 0, 1)[:, None] ** 0.6
         c = self.horizon * (1 - a) + self.zenith * a
-        glow = np.clip(d @ self.sun, 0, 1) ** 64 * 1.5
+        glow = np.clip(np.einsum("ij,j->i", d, self.sun), 0, 1) ** 64 * 1.5
         return c + glow[:, None] * self.sun_rgb
 
 
@@ -75,9 +75,9 @@ def value_noise(x, y, seed) -> np.ndarray:
 def local_coords(world: RayWorld, frame: np.ndarray, p: np.ndarray):
     """Hit points in their frame: (x along length, y across, z up) and the frame's (w, l, h)."""
     fr = world.frames[frame]
-    d = p - fr[:, :3]
+    dx, dy, dz = p[:, 0] - fr[:, 0], p[:, 1] - fr[:, 1], p[:, 2] - fr[:, 2]
     c, s = fr[:, 3], fr[:, 4]
-    return c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1], d[:, 2], fr[:, 5], fr[:, 6], fr[:, 7]
+    return c * dx + s * dy, -s * dx + c * dy, dz, fr[:, 5], fr[:, 6], fr[:, 7]
 
 
 def band_mask(material: np.ndarray, lz: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -89,121 +89,133 @@ def band_mask(material: np.ndarray, lz: np.ndarray, h: np.ndarray) -> np.ndarray
 
 
 def albedo(world: RayWorld, hits: Hits, p: np.ndarray, ground: GroundRaster) -> tuple[np.ndarray, np.ndarray]:
-    """Per hit: material (ground resolved through the raster) and textured albedo [N, 3]."""
+    """Per hit: material (ground resolved through the raster) and textured albedo [N, 3] float32."""
     mat = hits.material.copy()
     g = mat == M.MAT["ground"]
     if g.any():
         mat[g] = ground.lookup(p[g, :2])
     src = M.COLOR_SRC[mat]
-    col = M.BASE_RGB[mat].copy()
-    slot = src > 0
+    col = M.BASE_RGB[mat]
+    slot = np.flatnonzero(src > 0)
     col[slot] = world.frame_colors[hits.frame[slot], src[slot] - 1]
     tex = M.TEXTURE[mat]
-    lx, ly, lz, w, l, h = local_coords(world, hits.frame, p)
-    seed = world.frame_seed[hits.frame]
-    x, y = p[:, 0], p[:, 1]
     k = np.ones(len(p), np.float32)
-    sel = tex == M.T_NOISE
-    if sel.any():
-        gx = np.where(g[sel], x[sel], lx[sel] + ly[sel])
-        gy = np.where(g[sel], y[sel], lz[sel])
-        k[sel] = 0.82 + 0.28 * value_noise(gx * 1.5, gy * 1.5, seed[sel]) + 0.1 * _hash(gx * 40, gy * 40, 1, seed[sel])
-    sel = tex == M.T_TILES
-    if sel.any():
-        fx, fy = (x[sel] / 0.6) % 1.0, (y[sel] / 0.6) % 1.0
-        line = (fx < 0.05) | (fy < 0.05)
-        k[sel] = np.where(line, 0.7, 0.9 + 0.2 * _hash(np.floor(x[sel] / 0.6), np.floor(y[sel] / 0.6), 2, 0))
-    sel = tex == M.T_WINDOWS
-    if sel.any():
-        u, v = lx[sel] + ly[sel], lz[sel] + h[sel] / 2
-        roof = np.abs(hits.normal[sel, 2]) > 0.5
-        upper = (v > 3.2) & ((u / 2.6) % 1.0 > 0.22) & ((u / 2.6) % 1.0 < 0.78) & ((v / 3.2) % 1.0 > 0.3) & ((v / 3.2) % 1.0 < 0.8)
-        shop = (v > 0.4) & (v < 2.8) & ((u / 5.0) % 1.0 > 0.08) & ((u / 5.0) % 1.0 < 0.92) & (_hash(np.floor(u / 5), 0, 3, seed[sel]) < 0.6)
+    frame = hits.frame
+
+    def loc(i):
+        lx, ly, lz, _, _, h = local_coords(world, frame[i], p[i])
+        return lx, ly, lz, h, world.frame_seed[frame[i]]
+
+    i = np.flatnonzero((tex == M.T_NOISE) & g)  # ground: world coordinates
+    if len(i):
+        x, y = p[i, 0] * 1.5, p[i, 1] * 1.5
+        k[i] = 0.82 + 0.28 * value_noise(x, y, 11) + 0.1 * _hash(x * 27, y * 27, 1, 0)
+    i = np.flatnonzero((tex == M.T_NOISE) & ~g)
+    if len(i):
+        lx, ly, lz, h, seed = loc(i)
+        u, v = (lx + ly) * 1.5, lz * 1.5
+        k[i] = 0.82 + 0.28 * value_noise(u, v, seed) + 0.1 * _hash(u * 27, v * 27, 1, seed)
+    i = np.flatnonzero(tex == M.T_TILES)
+    if len(i):
+        x, y = p[i, 0] / 0.6, p[i, 1] / 0.6
+        line = (x % 1.0 < 0.05) | (y % 1.0 < 0.05)
+        k[i] = np.where(line, 0.7, 0.9 + 0.2 * _hash(x, y, 2, 0))
+    i = np.flatnonzero(tex == M.T_WINDOWS)
+    if len(i):
+        lx, ly, lz, h, seed = loc(i)
+        u, v = lx + ly, lz + h / 2
+        fu, fv = (u / 2.6) % 1.0, (v / 3.2) % 1.0
+        roof = np.abs(hits.normal[i, 2]) > 0.5
+        upper = (v > 3.2) & (fu > 0.22) & (fu < 0.78) & (fv > 0.3) & (fv < 0.8)
+        fs = (u / 5.0) % 1.0
+        shop = (v > 0.4) & (v < 2.8) & (fs > 0.08) & (fs < 0.92) & (_hash(u / 5, 0, 3, seed) < 0.6)
         win = (upper | shop) & ~roof
-        shade = 0.08 + 0.12 * _hash(np.floor(u / 2.6), np.floor(v / 3.2), 4, seed[sel])
-        c = col[sel]
-        c[win] = np.stack([shade[win], shade[win] * 1.1, shade[win] * 1.3], 1)
+        shade_ = 0.08 + 0.12 * _hash(u / 2.6, v / 3.2, 4, seed)
+        c = col[i]
+        c[win] = shade_[win, None] * np.array([1.0, 1.1, 1.3], np.float32)
         c[roof] = M.BASE_RGB[M.MAT["roof"]]
-        col[sel] = c
-    sel = tex == M.T_BRICK
-    if sel.any():
-        u, v = lx[sel] + ly[sel], lz[sel]
-        row = np.floor(v / 0.075)
-        uu = u / 0.22 + 0.5 * (row % 2)
-        mortar = ((v / 0.075) % 1.0 < 0.12) | (uu % 1.0 < 0.06)
-        k[sel] = np.where(mortar, 1.5, 0.8 + 0.35 * _hash(np.floor(uu), row, 5, seed[sel]))
-    sel = tex == M.T_BANDS
-    if sel.any():
-        b = band_mask(mat[sel], lz[sel], h[sel])
-        c = col[sel]
-        c[b] = 0.88
-        col[sel] = c
-    sel = tex == M.T_STRIPES
-    if sel.any():
-        white = np.floor((ly[sel] + lz[sel]) / 0.4) % 2 == 0
-        c = col[sel]
-        c[white] = 0.9
-        col[sel] = c
-    sel = tex == M.T_RIBS
-    if sel.any():
-        k[sel] = 0.86 + 0.14 * np.sin((lx[sel] + ly[sel]) * (2 * np.pi / 0.3))
-    sel = tex == M.T_HAZARD
-    if sel.any():
-        black = np.floor((lx[sel] + ly[sel] + lz[sel]) / 0.25) % 2 == 0
-        c = col[sel]
-        c[black] = 0.05
-        col[sel] = c
-    sel = tex == M.T_FOLIAGE
-    if sel.any():
-        wx = np.where(g[sel], x[sel], x[sel] + lz[sel])
-        n1 = value_noise(wx * 2.5, y[sel] * 2.5, seed[sel])
-        k[sel] = 0.55 + 0.8 * n1 + 0.25 * _hash(wx * 30, y[sel] * 30, 6, 0)
-    sel = tex == M.T_LIVERY
-    if sel.any():
-        zr = (lz[sel] + h[sel] / 2) / h[sel]
+        col[i] = c
+    i = np.flatnonzero(tex == M.T_BRICK)
+    if len(i):
+        lx, ly, lz, h, seed = loc(i)
+        row = np.floor(lz / 0.075)
+        uu = (lx + ly) / 0.22 + 0.5 * (row % 2)
+        mortar = ((lz / 0.075) % 1.0 < 0.12) | (uu % 1.0 < 0.06)
+        k[i] = np.where(mortar, 1.5, 0.8 + 0.35 * _hash(uu, row, 5, seed))
+    i = np.flatnonzero(tex == M.T_BANDS)
+    if len(i):
+        lx, ly, lz, h, seed = loc(i)
+        b = band_mask(mat[i], lz, h)
+        col[i[b]] = 0.88
+    i = np.flatnonzero(tex == M.T_STRIPES)
+    if len(i):
+        lx, ly, lz, h, seed = loc(i)
+        col[i[np.floor((ly + lz) / 0.4) % 2 == 0]] = 0.9
+    i = np.flatnonzero(tex == M.T_RIBS)
+    if len(i):
+        lx, ly, lz, h, seed = loc(i)
+        k[i] = 0.86 + 0.14 * np.sin((lx + ly) * np.float32(2 * np.pi / 0.3))
+    i = np.flatnonzero(tex == M.T_HAZARD)
+    if len(i):
+        lx, ly, lz, h, seed = loc(i)
+        col[i[np.floor((lx + ly + lz) / 0.25) % 2 == 0]] = 0.05
+    i = np.flatnonzero(tex == M.T_FOLIAGE)
+    if len(i):
+        x, y = p[i, 0] + np.where(g[i], 0, p[i, 2]), p[i, 1]
+        k[i] = 0.55 + 0.8 * value_noise(x * 2.5, y * 2.5, 13) + 0.25 * _hash(x * 30, y * 30, 6, 0)
+    i = np.flatnonzero(tex == M.T_LIVERY)
+    if len(i):
+        lx, ly, lz, h, seed = loc(i)
+        zr = (lz + h / 2) / h
         band = (zr > 0.17) & (zr < 0.33)
-        c = col[sel]
-        c[band] = world.frame_colors[hits.frame[sel][band], 1]
-        c[zr < 0.12] *= 0.5
-        col[sel] = c
-    sel = tex == M.T_BARK
-    if sel.any():
-        k[sel] = 0.7 + 0.5 * value_noise(np.arctan2(ly[sel], lx[sel]) * 6, lz[sel] * 0.8, seed[sel])
+        col[i[band]] = world.frame_colors[frame[i[band]], 1]
+        k[i[zr < 0.12]] = 0.5
+    i = np.flatnonzero(tex == M.T_BARK)
+    if len(i):
+        lx, ly, lz, h, seed = loc(i)
+        k[i] = 0.7 + 0.5 * value_noise(np.arctan2(ly, lx) * 6, lz * 0.8, seed)
     return mat, np.clip(col * k[:, None], 0, 1)
 
 
 def shade(world: RayWorld, hits: Hits, origin: np.ndarray, dirs: np.ndarray, light: Lighting,
-          ground: GroundRaster) -> tuple[np.ndarray, np.ndarray]:
-    """Linear radiance [N, 3] of rays (sky where they miss) and the resolved material [N]."""
+          ground: GroundRaster, shadow=None) -> tuple[np.ndarray, np.ndarray]:
+    """Linear radiance [N, 3] of rays from one ``origin`` [3] (sky where they miss) and the resolved
+    material [N] (-1 for sky). ``shadow``: (ShadowMap, raster) darkening the sun on the ground."""
     out = np.empty((len(dirs), 3), np.float32)
-    hit = hits.hit
     mat_all = np.full(len(dirs), -1, np.int16)
-    miss = ~hit
-    if miss.any():
-        out[miss] = light.sky(dirs[miss])
-    if not hit.any():
+    hi = np.flatnonzero(hits.hit)
+    mi = np.flatnonzero(~hits.hit)
+    if len(mi):
+        out[mi] = light.sky(dirs[mi])
+    if not len(hi):
         return out, mat_all
-    d = dirs[hit]
-    t = hits.t[hit].astype(np.float64)
-    p = origin[hit] + d * t[:, None] if origin.ndim == 2 else origin + d * t[:, None]
-    sub = Hits(hits.t[hit], hits.normal[hit], hits.material[hit], hits.owner[hit], hits.frame[hit])
-    n = sub.normal.astype(np.float64)
-    n *= np.where(np.einsum("ij,ij->i", n, d) > 0, -1.0, 1.0)[:, None]        # face the viewer
+    d = dirs[hi].astype(np.float32)
+    t = hits.t[hi]
+    p = origin.astype(np.float32) + d * t[:, None]
+    sub = Hits(t, hits.normal[hi], hits.material[hi], hits.owner[hi], hits.frame[hi])
+    n = sub.normal
+    facing = np.einsum("ij,ij->i", n, d)
+    n = n * np.where(facing > 0, -1.0, 1.0).astype(np.float32)[:, None]      # face the viewer
     mat, alb = albedo(world, sub, p, ground)
-    lam = np.clip(n @ light.sun, 0, None)[:, None]
-    amb = (0.55 + 0.45 * n[:, 2])[:, None]
-    c = alb * (lam * light.sun_rgb + amb * light.sky_rgb)
+    lam = np.clip(np.einsum("ij,j->i", n, light.sun.astype(np.float32)), 0, None)
+    if shadow is not None:
+        gi = np.flatnonzero((p[:, 2] < 0.3) & (n[:, 2] > 0.7))
+        lam[gi] *= shadow[0].lit(shadow[1], p[gi, :2])
+    amb = 0.55 + 0.45 * n[:, 2]
+    c = alb * (lam[:, None] * light.sun_rgb.astype(np.float32) + amb[:, None] * light.sky_rgb.astype(np.float32))
     spec = M.SPECULAR[mat]
-    refl_sel = spec > 0
-    if refl_sel.any():
-        dd, nn = d[refl_sel], n[refl_sel]
-        cos = np.abs(np.einsum("ij,ij->i", dd, nn))
-        r = dd - 2 * (np.einsum("ij,ij->i", dd, nn))[:, None] * nn
-        env = np.where(r[:, 2:3] > 0, light.sky(r), 0.5 * light.sky_rgb * np.array([0.5, 0.5, 0.5]))
-        f = (spec[refl_sel] * (0.15 + 0.85 * (1 - cos) ** 4))[:, None]
-        c[refl_sel] = c[refl_sel] * (1 - f) + f * env
-    c += (M.EMISSIVE[mat][:, None] * alb)
-    fog = np.exp(-t / light.haze_m)[:, None]
-    out[hit] = c * fog + light.horizon * (1 - fog)
-    mat_all[hit] = mat
+    j = np.flatnonzero(spec > 0)
+    if len(j):
+        dd, nn = d[j], n[j]
+        dn = np.einsum("ij,ij->i", dd, nn)
+        r = dd - 2 * dn[:, None] * nn
+        env = np.where(r[:, 2:3] > 0, light.sky(r), 0.25 * light.sky_rgb).astype(np.float32)
+        f = (spec[j] * (0.15 + 0.85 * (1 - np.abs(dn)) ** 4))[:, None]
+        c[j] = c[j] * (1 - f) + f * env
+    e = np.flatnonzero(M.EMISSIVE[mat] > 0)
+    if len(e):
+        c[e] += M.EMISSIVE[mat[e]][:, None] * alb[e]
+    fog = np.exp(-t / np.float32(light.haze_m))[:, None]
+    out[hi] = c * fog + light.horizon.astype(np.float32) * (1 - fog)
+    mat_all[hi] = mat
     return out, mat_all

@@ -14,6 +14,7 @@ from scenes.synthetic.layout import Layout, make_layout, sidewalk_mesh
 from scenes.synthetic.materials import MAT
 from scenes.synthetic.mesh import MeshAccumulator, SceneMesh, _unit, posed_vertices, rot_xyz
 from scenes.synthetic.shading import Lighting
+from scenes.synthetic.shadows import ShadowMap
 from scenes.synthetic.traffic import SceneObject, StaticItem, populate
 from scenes.synthetic.trajectories import Trajectory, road_trajectory, speed_profile, time_grid
 
@@ -133,6 +134,31 @@ def _place(acc: MeshAccumulator, i: int, o: SceneObject, t: float) -> None:
     v = posed_vertices(o.model.vertices, o.model.swings, gait)
     fr = acc.add_frame(pos, yaw, o.model.size, o.model.colors, 104729 * i + 7)
     acc.add(v, o.model.triangles, o.model.materials, pos, yaw, i, fr)
+
+
+def static_shadows(world: SceneWorld) -> ShadowMap:
+    """The shadow raster of everything that never moves (drawn once per scene)."""
+    g = world.layout.ground
+    sm = ShadowMap(g.x0, g.y0, g.mat.shape[1] * g.res, g.mat.shape[0] * g.res, world.light.sun)
+    for b in world.layout.buildings:
+        sm.draw(sm.static, "building", (b.center[0], b.center[1], b.size[2] / 2), b.yaw, b.size)
+    for it in world.statics:
+        sm.draw(sm.static, it.kind, (it.xy[0], it.xy[1], it.z), it.yaw, it.model.size)
+    for o in world.objects:
+        if not o.dynamic:
+            pos, yaw = o.traj.pose(world.times[0])
+            sm.draw(sm.static, o.model.kind, pos, yaw, o.model.size)
+    return sm
+
+
+def shadows_at(world: SceneWorld, sm: ShadowMap, t: float) -> tuple[ShadowMap, np.ndarray]:
+    """The static shadows plus those of the moving objects at time ``t``."""
+    img = sm.static.copy()
+    for o in world.objects:
+        if o.dynamic:
+            pos, yaw = o.traj.pose(t)
+            sm.draw(img, o.model.kind, pos, yaw, o.model.size)
+    return sm, img
 
 
 def dynamic_mesh(world: SceneWorld, t: float) -> SceneMesh:

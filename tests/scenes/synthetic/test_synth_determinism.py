@@ -27,22 +27,23 @@ def _assert_same_tree(a: Path, b: Path) -> None:
     assert not differ, differ[:5]
 
 
-def test_killed_two_worker_run_resumes_to_the_same_bytes(tiny_world, tiny_cfg, tmp_path):
-    """Kill a 2-worker run mid-way (SIGKILL), rerun it: the tree equals the 1-worker, uninterrupted one."""
+def test_killed_run_resumes_to_the_same_bytes_with_two_workers(tiny_world, tiny_cfg, tmp_path):
+    """SIGKILL a run in its first scene, rerun it with 2 worker processes: the tree equals the
+    uninterrupted single-process one (resume, atomic writes and worker invariance in one go)."""
     out = tmp_path / "killed"
     cmd = [sys.executable, str(REPO / "scripts" / "make_synthetic.py"), "--config", str(TINY), "--seed", "0",
-           "--out", str(out), "--quiet", "--workers", "2"]
+           "--out", str(out), "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     parts = [part_path(out, tiny_cfg, i) for i in range(tiny_cfg.num_scenes)]
     deadline = time.time() + 120
     sweeps = out / "sweeps" / "LIDAR_TOP"
     while proc.poll() is None and time.time() < deadline and (not sweeps.is_dir() or len(os.listdir(sweeps)) < 12):
-        time.sleep(0.02)  # both workers are mid-scene now
+        time.sleep(0.02)  # mid first scene now
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (out / "v1.0-synthetic" / "scene.json").exists(), "the run finished before the kill"
-    assert not all(p.is_file() for p in parts)
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    assert not any(p.is_file() for p in parts)
+    subprocess.run(cmd + ["--workers", "2"], check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     _assert_same_tree(tiny_world[0], out)
 
 
