@@ -1,0 +1,194 @@
+"""The dataset job and the painted store: resume after SIGKILL, shards, workers, configuration changes."""
+from __future__ import annotations
+
+import functools
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from painting.config import PaintConfig
+from painting.job import DatasetSpec, PaintJob, run_job
+from painting.sources import DirectorySource, ScoreMapWriter
+from painting.store import PaintedStore, decode_painted, encode_painted
+from scenes.errors import DataError
+from scenes.fixtures import write_fixture_dataset
+from scenes.reader import NuScenesReader
+
+REPO = Path(__file__).resolve().parents[2]
+VERSION = "v1.0-fixture"
+
+
+def _write_random_scores(root: Path, out: Path, seed: int = 0) -> Path:
+    rng = np.random.default_rng(seed)
+    writer = ScoreMapWriter(out, {"kind": "test-random", "seed": seed})
+    reader = NuScenesReader(root, VERSION, nsweeps=1)
+    for s in range(len(reader.index.sample_tokens)):
+        for cam in reader.camera_frames(s).values():
+            m = rng.random((11, -(-cam.height // 2), -(-cam.width // 2)), dtype=np.float32) ** 3
+            writer.write(cam.token, m / m.sum(axis=0))
+    return out
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    """A 10-sample fixture dataset, its score maps, and one uninterrupted painting of it."""
+    base = tmp_path_factory.mktemp("paintjob")
+    root = write_fixture_dataset(base / "data", VERSION, seed=1, scenes=2, samples_per_scene=5)
+    scores = _write_random_scores(root, base / "scores")
+    ref = base / "reference"
+    report = run_job(_job(root, scores, ref))
+    assert report.painted == report.total == 10
+    return root, scores, ref
+
+
+def _job(root, scores, out, **kw) -> PaintJob:
+    return PaintJob(DatasetSpec(str(root), VERSION, kw.pop("split", None), 10, 1.0), str(out),
+                    kw.pop("paint", PaintConfig()), functools.partial(DirectorySource, str(scores)),
+                    progress=False, **kw)
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_store_holds_the_readers_points_exactly(world):
+    root, _, ref = world
+    store = PaintedStore(ref, version=VERSION, nsweeps=10, min_distance=1.0)
+    reader = NuScenesReader(root, VERSION, nsweeps=10, min_distance=1.0)
+    assert store.complete and store.tokens == reader.sample_tokens
+    for token in store.tokens:
+        painted = store.load(token, verify=True)
+        points = reader.get(token).points
+        assert painted.dtype == np.float32 and painted.shape == (len(points), 16)
+        assert np.array_equal(painted[:, :5].view(np.uint32), points.view(np.uint32))
+        seen = painted[:, 5:].sum(axis=1) > 0
+        np.testing.assert_allclose(painted[seen, 5:].sum(axis=1), 1.0, atol=1e-6)
+        assert (painted[~seen, 5:] == 0).all() and seen.mean() > 0.2
+    assert sorted(_tree(ref)) == [".lock", "manifest.json"] + [f"samples/{t}.npy" for t in sorted(store.tokens)]
+
+
+def test_rerun_skips_and_a_config_change_repaints(world, tmp_path):
+    root, scores, ref = world
+    out = tmp_path / "store"
+    shutil.copytree(ref, out)
+    again = run_job(_job(root, scores, out))
+    assert again.painted == 0 and again.skipped == 10
+    assert _tree(out) == _tree(ref)
+    mean = run_job(_job(root, scores, out, paint=PaintConfig(policy="mean")))
+    assert mean.painted == 10 and mean.config_hash != again.config_hash
+    store = PaintedStore(out, config_hash=mean.config_hash)
+    assert store.complete and store.manifest["paint"]["policy"] == "mean"
+
+
+def test_killed_run_resumes_to_identical_bytes(world, tmp_path):
+    root, scores, ref = world
+    out = tmp_path / "killed"
+    cmd = [sys.executable, str(REPO / "scripts" / "paint_dataset.py"), "--data", str(root), "--version", VERSION,
+           "--scores", str(scores), "--out", str(out), "--quiet"]
+    proc = subprocess.Popen(cmd + ["--throttle", "0.4"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    journal = out / "journal" / "shard-0-of-1.jsonl"
+    deadline = time.time() + 90
+    while time.time() < deadline and proc.poll() is None:
+        if journal.exists() and journal.read_text().count("\n") >= 3:
+            break
+        time.sleep(0.02)
+    assert proc.poll() is None, proc.stderr.read().decode()
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    # no partial file: every sample file present is complete (equal to the uninterrupted run's)
+    done = sorted((out / "samples").glob("*.npy"))
+    assert 3 <= len(done) < 10
+    for p in done:
+        assert p.read_bytes() == (ref / "samples" / p.name).read_bytes()
+    # what a kill can leave besides: a torn journal line and a temporary file
+    with open(journal, "a") as f:
+        f.write('{"token": "torn')
+    (out / "samples" / f".{done[0].stem}.npy.x1y2.tmp").write_bytes(b"partial")
+    rerun = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert rerun.returncode == 0, rerun.stderr
+    assert '"painted": ' in rerun.stdout and '"skipped": 0' not in rerun.stdout
+    assert _tree(out) == _tree(ref)
+
+
+def test_shards_and_workers_give_the_same_store(world, tmp_path):
+    root, scores, ref = world
+    out = tmp_path / "sharded"
+    first = run_job(_job(root, scores, out, shard=(0, 2)))
+    assert first.painted == 5
+    store = PaintedStore(out)
+    assert len(store.tokens) == 5 and len(store.missing) == 5 and not store.complete
+    with pytest.raises(DataError, match="not painted yet"):
+        store.load(store.missing[0])
+    second = run_job(_job(root, scores, out, shard=(1, 2), workers=2))
+    assert second.painted == 5
+    assert _tree(out) == _tree(ref)
+
+
+def test_store_errors_name_the_problem(world, tmp_path):
+    root, _, ref = world
+    with pytest.raises(DataError, match="manifest.json is missing"):
+        PaintedStore(tmp_path)
+    with pytest.raises(DataError, match=r"dataset\.nsweeps.*nsweeps=10, expected 5"):
+        PaintedStore(ref, nsweeps=5)
+    with pytest.raises(DataError, match="split"):
+        PaintedStore(ref, split="fixture_val")
+    with pytest.raises(DataError, match="not in the store"):
+        PaintedStore(ref).load("no-such-token")
+    out = tmp_path / "damaged"
+    shutil.copytree(ref, out)
+    store = PaintedStore(out)
+    a, b = store.tokens[:2]
+    data = bytearray(store.path(a).read_bytes())
+    data[-1] ^= 0xFF                                  # same size, different content
+    store.path(a).write_bytes(bytes(data))
+    with pytest.raises(DataError, match="sha256"):
+        PaintedStore(out).load(a, verify=True)
+    store.path(b).write_bytes(store.path(b).read_bytes()[:100])   # truncated: no longer counts as painted
+    assert b in PaintedStore(out).missing
+    with pytest.raises(DataError, match="dataset.split"):        # another split into the same store
+        run_job(_job(root, world[1], out, split="fixture_val"))
+
+
+def test_sample_file_roundtrip_is_exact_and_deterministic():
+    rng = np.random.default_rng(0)
+    painted = np.zeros((500, 16), np.float32)
+    painted[:, :5] = rng.normal(size=(500, 5)).astype(np.float32)
+    s = rng.random((500, 11)).astype(np.float32)
+    painted[:400, 5:] = s[:400] / s[:400].sum(axis=1, keepdims=True)
+    data = encode_painted(painted)
+    assert data == encode_painted(painted.copy())
+    assert len(data) == 192 + 42 * 500     # .npy header + 42 bytes per point
+    with tempfile.NamedTemporaryFile(suffix=".npy") as f:
+        f.write(data)
+        f.flush()
+        back = decode_painted(f.name)
+    assert np.array_equal(back[:, :5].view(np.uint32), painted[:, :5].view(np.uint32))
+    np.testing.assert_allclose(back[:, 5:], painted[:, 5:], atol=1e-3)
+    np.testing.assert_allclose(back[:400, 5:].sum(axis=1), 1.0, atol=1e-6)
+    assert (back[400:, 5:] == 0).all()
+
+
+def test_directory_source_errors(world, tmp_path):
+    root, scores, _ = world
+    with pytest.raises(DataError, match="score_maps.json"):
+        DirectorySource(tmp_path)
+    src = DirectorySource(scores)
+    reader = NuScenesReader(root, VERSION, nsweeps=1)
+    sample = reader[0]
+    broken = tmp_path / "broken"
+    shutil.copytree(scores, broken)
+    os.remove(broken / f"{sample.cameras['CAM_BACK'].token}.npy")
+    with pytest.raises(DataError, match=sample.cameras["CAM_BACK"].token):
+        DirectorySource(broken).score_maps(sample)
+    np.save(broken / f"{sample.cameras['CAM_FRONT'].token}.npy", np.zeros((3, 4, 4), np.float16))
+    with pytest.raises(DataError, match=r"\(11, h, w\)"):
+        DirectorySource(broken).score_maps(sample)
+    assert set(src.score_maps(sample)) == set(sample.cameras)
