@@ -1,0 +1,41 @@
+# Overfit check on the tiny world (tests): the benchmark architecture, no augmentation, trained on the
+# 3 train keyframes and evaluated on the same keyframes. It proves the whole chain can learn.
+name: synthetic_tiny
+points:
+  channels: 5
+  nsweeps: 10
+voxel:
+  point_range: [-51.2, -51.2, -5.0, 51.2, 51.2, 3.0]
+  voxel_size: [0.2, 0.2, 8.0]
+  max_points_per_voxel: 10
+  max_voxels_train: 60000
+  max_voxels_eval: 60000
+backbone:
+  channels: [16, 32, 64]
+  blocks: [1, 1, 1]
+  residual: false
+  z_kernel: 1
+  out_channels: 64
+neck:
+  layer_nums: [1, 2]
+  strides: [1, 2]
+  channels: [64, 128]
+  upsample_strides: [1, 2]
+  upsample_channels: [64, 64]
+head:
+  share_channels: 64
+  head_convs: 1
+  final_kernel: 3
+augment:
+  gt_sampling: false
+  flip_x: false
+  flip_y: false
+  rotation: [0.0, 0.0]
+  scale: [1.0, 1.0]
+  translation_std: 0.0
+train:
+  epochs: 40
+  batch_size: 1
+  lr_max: 0.003
+  num_workers: 1
+  log_every: 5

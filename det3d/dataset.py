@@ -1,0 +1,142 @@
+"""The detector's dataset: nuScenes-schema samples -> voxelized, augmented, target-encoded examples.
+
+Points come from the reader (raw, 5 channels) or from a painting store (16 channels, same points),
+chosen by ``cfg.points.channels``, so a raw and a painted run differ only in the points. Every random
+choice of an example is drawn from ``numpy.random.default_rng([seed, epoch, index])``: the data of a
+run is a pure function of the seed, whatever the worker count, process count or resume point.
+"""
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+import torch.utils.data
+
+from det3d.augment import random_global_transform
+from det3d.config import DetectorConfig
+from det3d.gt_sampling import GTDatabase, sample_ground_truth
+from det3d.structures import DetExample
+from det3d.targets import encode_targets
+from det3d.voxelize import voxelize
+from scenes.errors import DataError
+from scenes.reader import NuScenesReader
+from scenes.structures import Boxes3D
+
+
+class PaintedSource(Protocol):
+    """What det3d needs of ``painting.store.PaintedStore``."""
+
+    def load(self, sample_token: str) -> np.ndarray:  # float32 [N, 16]
+        ...
+
+
+def select_sweeps(points: np.ndarray, nsweeps: int) -> np.ndarray:
+    """Keep the points of the ``nsweeps`` newest sweeps (each sweep has one time lag, column 4)."""
+    lags = np.unique(points[:, 4])
+    if len(lags) <= nsweeps:
+        return points
+    return points[points[:, 4] <= lags[nsweeps - 1]]
+
+
+def training_boxes(boxes: Boxes3D) -> Boxes3D:
+    """Drop boxes no sensor saw (CenterPoint trains on boxes with lidar + radar points > 0)."""
+    known = (boxes.num_lidar_pts >= 0)
+    return boxes[~known | (boxes.num_lidar_pts + np.maximum(boxes.num_radar_pts, 0) > 0)]
+
+
+class DetectionDataset(torch.utils.data.Dataset):
+    """Examples of one split. ``__getitem__`` takes an index or an ``(epoch, index)`` pair.
+
+    Args:
+        reader: the split's samples (its ``nsweeps`` must equal ``cfg.points.nsweeps`` for raw input).
+        cfg: the detector config.
+        train: augment and encode targets (else: no augmentation, no targets).
+        painted: a painting store when ``cfg.points.channels == 16``.
+        gt_db: the GT-sampling database (training with ``augment.gt_sampling``).
+        seed: the run's seed.
+    """
+
+    def __init__(self, reader: NuScenesReader, cfg: DetectorConfig, train: bool, painted: PaintedSource | None = None,
+                 gt_db: GTDatabase | None = None, seed: int = 0):
+        if cfg.points.painted and painted is None:
+            raise DataError(None, "points.channels", "the config asks for painted (16-channel) points but no painted "
+                                                     "store was given (--painted DIR)")
+        if not cfg.points.painted and painted is not None:
+            raise DataError(None, "points.channels", "a painted store was given but the config asks for raw 5-channel points")
+        if not cfg.points.painted and reader.nsweeps != cfg.points.nsweeps:
+            raise DataError(None, "points.nsweeps", f"reader merges {reader.nsweeps} sweeps, config wants {cfg.points.nsweeps}")
+        if train and cfg.augment.gt_sampling and gt_db is None:
+            raise DataError(None, "augment.gt_sampling", "GT sampling is on but no database was given")
+        self.reader, self.cfg, self.train, self.painted, self.gt_db, self.seed = reader, cfg, train, painted, gt_db, seed
+        self.tokens = reader.sample_tokens
+
+    def __len__(self) -> int:
+        return len(self.tokens)
+
+    def load(self, i: int) -> tuple[str, np.ndarray, Boxes3D, np.ndarray]:
+        """(token, points [N, C], boxes, lidar2global) of sample ``i`` of the split, unaugmented."""
+        token = self.tokens[i]
+        s = self.reader.index.sample_lookup[token]
+        sample = self.reader.load(s, with_points=self.painted is None)
+        if self.painted is None:
+            points = sample.points
+        else:
+            points = np.asarray(self.painted.load(token))
+            if points.ndim != 2 or points.shape[1] != self.cfg.points.channels or points.dtype != np.float32:
+                raise DataError(None, f"painted[{token}]", f"expected float32 [N, {self.cfg.points.channels}], "
+                                                           f"got {points.dtype} {points.shape}")
+            points = select_sweeps(points, self.cfg.points.nsweeps)
+        return token, points, sample.boxes, sample.lidar2global
+
+    def __getitem__(self, key) -> DetExample:
+        epoch, i = key if isinstance(key, tuple) else (0, key)
+        token, points, boxes, l2g = self.load(int(i))
+        return self.prepare(token, points, boxes, l2g, np.random.default_rng([self.seed, int(epoch), int(i)]))
+
+    def prepare(self, token: str, points: np.ndarray, boxes: Boxes3D, lidar2global: np.ndarray,
+                rng: np.random.Generator) -> DetExample:
+        cfg, vc = self.cfg, self.cfg.voxel
+        if self.train:
+            boxes = training_boxes(boxes)
+            if cfg.augment.gt_sampling:
+                points, boxes = sample_ground_truth(points, boxes, self.gt_db, cfg.augment.sample_counts, rng)
+            points, boxes = random_global_transform(points, boxes, cfg.augment, rng, cfg.augment.shuffle_points)
+            pr = vc.point_range
+            inside = ((boxes.centers[:, 0] >= pr[0]) & (boxes.centers[:, 0] < pr[3]) &
+                      (boxes.centers[:, 1] >= pr[1]) & (boxes.centers[:, 1] < pr[4]))
+            boxes = boxes[inside]
+        feats = np.array(points, dtype=np.float32, copy=True)
+        feats[:, 3] *= cfg.points.intensity_scale
+        vox = voxelize(feats, vc.point_range, vc.voxel_size, vc.max_points_per_voxel,
+                       vc.max_voxels_train if self.train else vc.max_voxels_eval)
+        targets = encode_targets(boxes, cfg) if self.train else None
+        return DetExample(token=token, voxels=vox, targets=targets, boxes=boxes, lidar2global=lidar2global,
+                          num_points=len(points))
+
+
+class EpochBatchSampler(torch.utils.data.Sampler):
+    """Global batches of ``(epoch, index)`` keys from a permutation seeded by (seed, epoch); each process
+    takes its contiguous share of every global batch. The last incomplete batch is dropped, so every
+    process runs the same number of steps."""
+
+    def __init__(self, n: int, batch_size: int, seed: int, rank: int = 0, world_size: int = 1, shuffle: bool = True):
+        if batch_size % world_size:
+            raise ValueError(f"global batch {batch_size} is not divisible by {world_size} processes")
+        if n < batch_size and shuffle:
+            raise ValueError(f"{n} training samples cannot fill one batch of {batch_size}")
+        self.n, self.batch, self.seed, self.rank, self.world, self.shuffle = n, batch_size, seed, rank, world_size, shuffle
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __len__(self) -> int:
+        return self.n // self.batch if self.shuffle else -(-self.n // self.batch)
+
+    def __iter__(self):
+        order = np.random.default_rng([self.seed, self.epoch]).permutation(self.n) if self.shuffle else np.arange(self.n)
+        per = self.batch // self.world
+        for b in range(len(self)):
+            chunk = order[b * self.batch:(b + 1) * self.batch][self.rank * per:(self.rank + 1) * per]
+            if len(chunk):
+                yield [(self.epoch, int(i)) for i in chunk]

@@ -1,0 +1,175 @@
+"""One detector run end to end, as the scripts and the experiment runner call it:
+GT database -> training -> inference on the val split -> results JSON -> nuScenes metric.
+
+Outputs under ``out``: ``checkpoint.pt`` (each epoch), ``model.pt`` (final weights + config + commit),
+``log.jsonl``, ``config.yaml`` (resolved), ``gt_database/``, ``results_<split>.json`` (official
+format), ``metrics_<split>.json`` (the devkit's metrics_summary layout) and ``run.json`` (provenance).
+"""
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+from tqdm import tqdm
+
+from det3d.config import DetectorConfig, config_to_dict
+from det3d.dataset import DetectionDataset, PaintedSource, training_boxes
+from det3d.distributed import DistInfo, barrier
+from det3d.eval import evaluate
+from det3d.eval.gt_loader import load_ground_truth
+from det3d.export import write_predictions
+from det3d.gt_sampling import GTDatabase, build_database
+from det3d.inference import predict
+from det3d.model import CenterPoint
+from det3d.train import fit, load_checkpoint, save_checkpoint
+from scenes.config import config_hash
+from scenes.errors import DataError
+from scenes.fileio import atomic_write_bytes, atomic_write_json
+from scenes.reader import NuScenesReader
+
+
+@dataclass(frozen=True)
+class DataSpec:
+    """Where a split's samples come from: a nuScenes-schema dataroot and, for painted runs, a store."""
+
+    dataroot: str
+    version: str
+    split: str
+    painted: str | None = None
+
+
+def git_commit() -> str:
+    here = Path(__file__).resolve().parent
+    try:
+        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return sha + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def open_reader(spec: DataSpec, cfg: DetectorConfig) -> NuScenesReader:
+    return NuScenesReader(spec.dataroot, spec.version, spec.split, nsweeps=cfg.points.nsweeps, cameras=())
+
+
+def open_painted(spec: DataSpec, reader: NuScenesReader, cfg: DetectorConfig) -> PaintedSource | None:
+    """The painting store holding every sample of the split: ``painted/<split>`` or ``painted`` itself."""
+    if not cfg.points.painted:
+        if spec.painted:
+            raise DataError(spec.painted, "--painted", "given, but the config asks for raw 5-channel points")
+        return None
+    if not spec.painted:
+        raise DataError(None, "points.channels", "the config asks for painted points: pass --painted DIR")
+    from painting.store import PaintedStore
+    root = Path(spec.painted)
+    tried = []
+    for cand in (root / spec.split, root):
+        if not (cand / "manifest.json").is_file():
+            tried.append(f"{cand} (no manifest.json)")
+            continue
+        store = PaintedStore(cand)
+        nsw = store.manifest.get("dataset", {}).get("nsweeps")
+        if nsw is not None and nsw < cfg.points.nsweeps:
+            raise DataError(cand / "manifest.json", "dataset.nsweeps",
+                            f"painted with {nsw} sweeps; the config needs {cfg.points.nsweeps}")
+        missing = set(reader.sample_tokens) - set(store.tokens)
+        if not missing:
+            return store
+        tried.append(f"{cand} ({len(missing)} of the split's samples missing)")
+    raise DataError(root, "--painted", f"no painting store covers split {spec.split!r}: tried " + "; ".join(tried))
+
+
+def prepare_gt_database(cfg: DetectorConfig, reader: NuScenesReader, painted: PaintedSource | None,
+                        folder: Path, dist_info: DistInfo, spec: DataSpec) -> GTDatabase:
+    """Build (rank 0, once) or reuse the GT-sampling database of the *training* split."""
+    fingerprint = {"dataroot": str(Path(spec.dataroot).resolve()), "version": spec.version, "split": spec.split,
+                   "painted": str(Path(spec.painted).resolve()) if spec.painted else None,
+                   "nsweeps": cfg.points.nsweeps, "channels": cfg.points.channels,
+                   "min_points": cfg.augment.db_min_points}
+    key = config_hash(fingerprint)
+    if dist_info.is_main:
+        meta = GTDatabase.read_meta(folder)
+        if meta is None or meta.get("key") != key:
+            plain = DetectionDataset(reader, cfg, train=False, painted=painted)
+
+            def samples():
+                for i in tqdm(range(len(plain)), desc="det3d GT database", disable=None, dynamic_ncols=True, leave=False):
+                    token, points, boxes, _ = plain.load(i)
+                    yield token, points, training_boxes(boxes)
+            build_database(samples(), cfg.augment.db_min_points).save(folder, {"key": key, **fingerprint})
+    barrier()
+    return GTDatabase.load(folder)
+
+
+def train_detector(cfg: DetectorConfig, train: DataSpec, out: str | Path, device: str = "cpu",
+                   dist_info: DistInfo = DistInfo(), resume: bool = False, stop_after_epoch: int | None = None,
+                   gt_db_dir: str | Path | None = None):
+    """Train on ``train``; returns :class:`det3d.train.FitResult` and writes model.pt when finished."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    commit = git_commit()
+    reader = open_reader(train, cfg)
+    painted = open_painted(train, reader, cfg)
+    db = None
+    if cfg.augment.gt_sampling:
+        db = prepare_gt_database(cfg, reader, painted, Path(gt_db_dir) if gt_db_dir else out / "gt_database",
+                                 dist_info, train)
+    if dist_info.is_main:
+        atomic_write_bytes(out / "config.yaml", yaml.safe_dump(config_to_dict(cfg), sort_keys=False).encode())
+    dataset = DetectionDataset(reader, cfg, train=True, painted=painted, gt_db=db, seed=cfg.train.seed)
+    result = fit(cfg, dataset, out, device, dist_info, resume, stop_after_epoch, commit)
+    if result.finished and dist_info.is_main:
+        save_checkpoint(out / "model.pt", result.model, None, None, result.epochs_done, result.steps, cfg, commit,
+                        {"seed": cfg.train.seed, "train_split": train.split})
+    return result
+
+
+def load_model(path: str | Path, device: str = "cpu") -> CenterPoint:
+    """A trained detector from ``model.pt`` or ``checkpoint.pt`` (config read from the file)."""
+    from det3d.config import config_from_dict
+    state = load_checkpoint(path, map_location=device)
+    model = CenterPoint(config_from_dict(state["config"])).to(device)
+    model.load_state_dict(state["model"])
+    return model.eval()
+
+
+def evaluate_detector(model: CenterPoint, spec: DataSpec, out: str | Path, device: str = "cpu",
+                      progress: bool = True) -> dict[str, Any]:
+    """Predict ``spec``'s split, write ``results_<split>.json`` and ``metrics_<split>.json``; -> summary."""
+    out = Path(out)
+    cfg = model.cfg
+    reader = open_reader(spec, cfg)
+    painted = open_painted(spec, reader, cfg)
+    t0 = time.perf_counter()
+    preds = predict(model, DetectionDataset(reader, cfg, train=False, painted=painted), device, progress=progress)
+    infer_s = time.perf_counter() - t0
+    boxes = write_predictions(out / f"results_{spec.split}.json", preds, reader.sample_tokens, cfg.points.painted)
+    metrics = evaluate(load_ground_truth(spec.dataroot, spec.version, spec.split), boxes)
+    summary = metrics.summary(None)
+    summary["inference_ms_per_frame"] = 1000.0 * infer_s / max(1, len(preds))
+    atomic_write_json(out / f"metrics_{spec.split}.json", summary, indent=2)
+    return summary
+
+
+def write_run_info(out: str | Path, info: dict[str, Any]) -> None:
+    base = {"commit": git_commit(), "machine": platform.node(), "python": platform.python_version(),
+            "torch": torch.__version__, "cpu_threads": torch.get_num_threads(), "numpy": np.__version__}
+    atomic_write_json(Path(out) / "run.json", {**base, **info}, indent=2)
+
+
+def summary_line(summary: dict[str, Any]) -> str:
+    aps = " ".join(f"{k}={v:.3f}" for k, v in summary["mean_dist_aps"].items())
+    return f"mAP {summary['mean_ap']:.4f} NDS {summary['nd_score']:.4f} | {aps}"
+
+
+__all__ = ["DataSpec", "train_detector", "evaluate_detector", "load_model", "write_run_info", "summary_line",
+           "open_reader", "open_painted", "prepare_gt_database", "git_commit", "json"]

@@ -1,0 +1,59 @@
+"""The one place that knows spconv 2.3.8's CPU quirks (ANCHORS.md, "spconv 2.3.8 on CPU").
+
+Everything in det3d that builds a sparse conv goes through :func:`sparse_conv` / :func:`subm_conv`, and
+importing this module installs the CPU shim, so no other file has to know about either quirk.
+
+1. Backward calls ``torch.cuda.current_stream()`` through ``spconv.pytorch.cppcore.get_current_stream``,
+   which raises on a CPU-only torch (upstream: traveller59/spconv issue #366). The CPU kernels ignore the
+   stream, so on a machine without CUDA we rebind that function to return stream 0 in every spconv module
+   that imported it by name.
+2. In eval mode spconv fuses bias and activation into the conv, and the CPU path asserts
+   ``features.is_cuda`` ("cpu don't support act and bias"). Our sparse convs are therefore always
+   ``bias=False`` followed by BatchNorm, which also is what CenterPoint's sparse blocks do.
+"""
+from __future__ import annotations
+
+import torch
+import spconv.pytorch as spconv
+import spconv.pytorch.cppcore as _cppcore
+import spconv.pytorch.hash as _hash
+import spconv.pytorch.ops as _ops
+
+_PATCHED = False
+
+
+def _cpu_stream() -> int:
+    return 0
+
+
+def install_cpu_shims() -> bool:
+    """Patch spconv's stream lookup when CUDA is unavailable (idempotent). Returns whether it patched."""
+    global _PATCHED
+    if torch.cuda.is_available():
+        return False
+    if not _PATCHED:
+        for mod in (_cppcore, _ops, _hash):  # each did ``from cppcore import get_current_stream``
+            mod.get_current_stream = _cpu_stream
+        _PATCHED = True
+    return True
+
+
+def subm_conv(in_ch: int, out_ch: int, kernel: int | tuple[int, int, int] = 3, indice_key: str | None = None):
+    """Submanifold 3D conv, bias-free (quirk 2): follow it with a norm layer."""
+    return spconv.SubMConv3d(in_ch, out_ch, kernel, padding=_same_padding(kernel), bias=False,
+                             indice_key=indice_key)
+
+
+def sparse_conv(in_ch: int, out_ch: int, kernel, stride, padding, indice_key: str | None = None):
+    """Regular (output-dilating) strided sparse 3D conv, bias-free (quirk 2)."""
+    return spconv.SparseConv3d(in_ch, out_ch, kernel, stride=stride, padding=padding, bias=False,
+                               indice_key=indice_key)
+
+
+def _same_padding(kernel) -> int | tuple[int, ...]:
+    if isinstance(kernel, int):
+        return kernel // 2
+    return tuple(k // 2 for k in kernel)
+
+
+install_cpu_shims()

@@ -1,0 +1,153 @@
+"""Training: AdamW with a one-cycle schedule, gradient clipping, DDP, atomic per-epoch checkpoints, exact
+resume, a tqdm bar and a JSONL scalar log.
+
+Exact resume: the data of every step is a function of (seed, epoch, index) (see :mod:`det3d.dataset`),
+the model has no random layers, and a checkpoint holds model, optimiser and scheduler states, so stopping
+after epoch k and resuming gives bit-identical weights to an uninterrupted run on CPU.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import torch
+from torch.nn.parallel import DistributedDataParallel
+from tqdm import tqdm
+
+from det3d.config import DetectorConfig
+from det3d.config import config_to_dict
+from det3d.dataset import DetectionDataset, EpochBatchSampler
+from det3d.distributed import DistInfo, barrier, global_sum
+from det3d.model import CenterPoint
+from det3d.structures import collate
+from scenes.errors import DataError
+from scenes.fileio import atomic_save, atomic_write_bytes
+
+CHECKPOINT_FORMAT = 1
+CHECKPOINT = "checkpoint.pt"
+LOG = "log.jsonl"
+
+
+@dataclass(frozen=True)
+class FitResult:
+    model: CenterPoint
+    epochs_done: int
+    steps: int
+    finished: bool
+    wall_s: float
+
+
+def build_optimizer(model: torch.nn.Module, cfg: DetectorConfig, steps_per_epoch: int):
+    tc = cfg.train
+    opt = torch.optim.AdamW(model.parameters(), lr=tc.lr_max / tc.div_factor, betas=(tc.momentum[1], 0.99),
+                            weight_decay=tc.weight_decay)
+    sched = torch.optim.lr_scheduler.OneCycleLR(
+        opt, max_lr=tc.lr_max, total_steps=tc.epochs * steps_per_epoch, pct_start=tc.pct_start,
+        div_factor=tc.div_factor, base_momentum=tc.momentum[0], max_momentum=tc.momentum[1])
+    return opt, sched
+
+
+def save_checkpoint(path: Path, model: CenterPoint, opt, sched, epoch: int, step: int, cfg: DetectorConfig,
+                    commit: str, extra: dict | None = None) -> None:
+    """Atomic; loadable with ``torch.load(path, weights_only=True)``."""
+    state = {"format": CHECKPOINT_FORMAT, "model": model.state_dict(), "epoch": epoch, "step": step,
+             "config": config_to_dict(cfg), "git_commit": commit, **(extra or {})}
+    if opt is not None:
+        state["optimizer"], state["scheduler"] = opt.state_dict(), sched.state_dict()
+    atomic_save(path, lambda p: torch.save(state, p))
+
+
+def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(path, "checkpoint", "file not found")
+    state = torch.load(path, map_location=map_location, weights_only=True)
+    if state.get("format") != CHECKPOINT_FORMAT:
+        raise DataError(path, "format", f"expected checkpoint format {CHECKPOINT_FORMAT}, got {state.get('format')}")
+    return state
+
+
+def _truncate_log(path: Path, step: int) -> None:
+    """Drop log lines past the resumed step (the interrupted epoch is rerun and logged again)."""
+    if not path.is_file():
+        return
+    keep = [ln for ln in path.read_text().splitlines() if ln.strip() and json.loads(ln).get("step", 0) <= step]
+    atomic_write_bytes(path, ("\n".join(keep) + "\n" if keep else "").encode())
+
+
+def fit(cfg: DetectorConfig, dataset: DetectionDataset, out_dir: str | Path, device: str = "cpu",
+        dist_info: DistInfo = DistInfo(), resume: bool = False, stop_after_epoch: int | None = None,
+        commit: str = "unknown", on_epoch: Callable[[int, CenterPoint], None] | None = None) -> FitResult:
+    """Train ``cfg.train.epochs`` epochs (or until ``stop_after_epoch``), checkpointing each epoch."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    out = Path(out_dir)
+    tc = cfg.train
+    torch.manual_seed(tc.seed)
+    model = CenterPoint(cfg).to(device)
+    sampler = EpochBatchSampler(len(dataset), tc.batch_size, tc.seed, dist_info.rank, dist_info.world_size)
+    loader = torch.utils.data.DataLoader(dataset, batch_sampler=sampler, collate_fn=collate,
+                                         num_workers=tc.num_workers, persistent_workers=tc.num_workers > 0,
+                                         prefetch_factor=2 if tc.num_workers else None)
+    opt, sched = build_optimizer(model, cfg, len(sampler))
+    start_epoch, step = 0, 0
+    ckpt_path = out / CHECKPOINT
+    if resume and ckpt_path.is_file():
+        state = load_checkpoint(ckpt_path, map_location=device)
+        if state["config"] != config_to_dict(cfg):
+            raise DataError(ckpt_path, "config", "the checkpoint was trained with a different config; "
+                                                  "use a new --out or the same config")
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["scheduler"])
+        start_epoch, step = int(state["epoch"]), int(state["step"])
+        if dist_info.is_main:
+            _truncate_log(out / LOG, step)
+    net = model
+    if dist_info.world_size > 1:
+        net = DistributedDataParallel(model, device_ids=[dist_info.local_rank] if device.startswith("cuda") else None)
+    log = open(out / LOG, "a") if dist_info.is_main else None
+    epoch = start_epoch
+    try:
+        for epoch in range(start_epoch, tc.epochs):
+            if stop_after_epoch is not None and epoch >= stop_after_epoch:
+                break
+            sampler.set_epoch(epoch)
+            model.train()
+            bar = tqdm(loader, desc=f"det3d epoch {epoch + 1}/{tc.epochs}", disable=None if dist_info.is_main else True,
+                       dynamic_ncols=True, leave=False)
+            for batch in bar:
+                batch = batch.to(device)
+                preds = net(batch.features, batch.coords, batch.batch_size)
+                losses = model.head.loss(preds, batch.targets)
+                opt.zero_grad(set_to_none=True)
+                losses["loss"].backward()
+                grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
+                opt.step()
+                sched.step()
+                step += 1
+                scalars = {k: float(global_sum(v.detach()).item()) / dist_info.world_size for k, v in losses.items()}
+                if log is not None:
+                    bar.set_postfix(loss=f"{scalars['loss']:.3f}")
+                    if step % tc.log_every == 0 or step == 1:
+                        log.write(json.dumps({"epoch": epoch, "step": step, "lr": sched.get_last_lr()[0],
+                                              "grad_norm": float(grad_norm), **scalars}) + "\n")
+                        log.flush()
+            if dist_info.is_main:
+                save_checkpoint(ckpt_path, model, opt, sched, epoch + 1, step, cfg, commit,
+                                {"seed": tc.seed, "world_size": dist_info.world_size})
+                log.write(json.dumps({"epoch": epoch, "step": step, "event": "epoch_end",
+                                      "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}) + "\n")
+                log.flush()
+            barrier()
+            if on_epoch is not None:
+                on_epoch(epoch, model)
+            epoch += 1
+    finally:
+        if log is not None:
+            log.close()
+    done = epoch if epoch <= tc.epochs else tc.epochs
+    return FitResult(model=model, epochs_done=done, steps=step, finished=done >= tc.epochs,
+                     wall_s=time.perf_counter() - t0)

@@ -1,0 +1,89 @@
+"""Hard voxelization and the mean voxel feature encoder (VFE), one O(N) numba pass.
+
+Semantics are those of the usual hard voxelizer (SECOND/mmdet3d): points are visited in input order;
+a voxel is created by its first point, voxels beyond ``max_voxels`` (in order of creation) are never
+created, and a voxel keeps only its first ``max_points`` points. Shuffling the points first (training)
+therefore keeps a random subset. The mean VFE is the per-voxel mean of every channel of the kept points.
+
+The voxel lookup is an open-addressing hash table sized to the cloud, not a dense grid, so it costs the
+same for CenterPoint's 1440 x 1440 x 40 grid as for a pillar grid (a numpy sort-based version was 10x
+slower: three argsorts of the cloud).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Voxels:
+    """One cloud's voxels. ``coords`` [V, 3] int32 (z, y, x) grid cells, spconv's order;
+    ``features`` [V, C] float32 mean of the kept points; ``num_points`` [V] kept points per voxel."""
+
+    coords: np.ndarray
+    features: np.ndarray
+    num_points: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.coords)
+
+
+@numba.njit(cache=True)
+def _voxelize_kernel(points, lo, vs, grid, max_points, max_voxels, voxel_of_point, coords, sums, counts):
+    n, c = points.shape
+    size = 1
+    while size < 2 * n + 2:
+        size *= 2
+    mask = size - 1
+    table_key = np.full(size, -1, np.int64)
+    table_val = np.empty(size, np.int64)
+    nv = 0
+    for i in range(n):
+        cx = int(np.floor((points[i, 0] - lo[0]) / vs[0]))
+        cy = int(np.floor((points[i, 1] - lo[1]) / vs[1]))
+        cz = int(np.floor((points[i, 2] - lo[2]) / vs[2]))
+        if cx < 0 or cy < 0 or cz < 0 or cx >= grid[0] or cy >= grid[1] or cz >= grid[2]:
+            continue
+        key = (cz * grid[1] + cy) * grid[0] + cx
+        h = (key * 0x9E3779B1) & mask
+        while table_key[h] != -1 and table_key[h] != key:
+            h = (h + 1) & mask
+        if table_key[h] == -1:
+            if nv >= max_voxels:
+                continue          # not inserted: later points of this cell are dropped too
+            table_key[h] = key
+            table_val[h] = nv
+            coords[nv, 0], coords[nv, 1], coords[nv, 2] = cz, cy, cx
+            nv += 1
+        v = table_val[h]
+        if counts[v] >= max_points:
+            continue
+        counts[v] += 1
+        voxel_of_point[i] = v
+        for ch in range(c):
+            sums[v, ch] += points[i, ch]
+    return nv
+
+
+def assign_voxels(points: np.ndarray, point_range, voxel_size, max_points: int, max_voxels: int):
+    """Run the kernel. Returns (voxel_of_point [N] int64, -1 = dropped; coords [V, 3] int32 (z, y, x);
+    feature sums [V, C] float64; kept counts [V] int64); voxel ids are in order of creation."""
+    pts = np.ascontiguousarray(points, dtype=np.float32)
+    lo = np.asarray(point_range[:3], np.float64)
+    vs = np.asarray(voxel_size, np.float64)
+    grid = np.round((np.asarray(point_range[3:], np.float64) - lo) / vs).astype(np.int64)
+    cap = int(min(len(pts), max_voxels))
+    voxel_of_point = np.full(len(pts), -1, np.int64)
+    coords = np.empty((cap, 3), np.int32)
+    sums = np.zeros((cap, pts.shape[1]), np.float64)
+    counts = np.zeros(cap, np.int64)
+    nv = _voxelize_kernel(pts, lo, vs, grid, int(max_points), cap, voxel_of_point, coords, sums, counts) if len(pts) else 0
+    return voxel_of_point, coords[:nv], sums[:nv], counts[:nv]
+
+
+def voxelize(features: np.ndarray, point_range, voxel_size, max_points: int, max_voxels: int) -> Voxels:
+    """Voxelize a cloud whose first three columns are x, y, z; every column is averaged (mean VFE)."""
+    _, coords, sums, counts = assign_voxels(features, point_range, voxel_size, max_points, max_voxels)
+    return Voxels(coords=coords, features=(sums / counts[:, None]).astype(np.float32), num_points=counts)

@@ -1,0 +1,84 @@
+#!/usr/bin/env python
+"""Train the CenterPoint-style detector on raw or painted clouds, then evaluate it on the val split.
+
+    scripts/train_det3d.py --config configs/det3d/synthetic_raw.yaml --data DATAROOT --version v1.0-synthetic \
+        --train-split synthetic_train --val-split synthetic_val --out runs/det3d_raw
+    scripts/train_det3d.py --config configs/det3d/synthetic_painted.yaml ... --painted PAINTED_ROOT
+    torchrun --nproc_per_node 2 scripts/train_det3d.py ...            # DDP (gloo on CPU, NCCL on CUDA)
+
+--painted: a painting store (painting.store) per split, as PAINTED/<split> or PAINTED itself.
+Outputs in --out: checkpoint.pt (each epoch; --resume continues from it), model.pt, log.jsonl,
+config.yaml, gt_database/, results_<val>.json (official nuScenes format), metrics_<val>.json, run.json.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import torch  # noqa: E402
+
+from det3d.config import ConfigError, load_detector_config  # noqa: E402
+from det3d.distributed import init_distributed  # noqa: E402
+from det3d.pipeline import (DataSpec, evaluate_detector, load_model, summary_line, train_detector,  # noqa: E402
+                            write_run_info)
+from scenes.errors import DataError  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", required=True, help="det3d YAML (configs/det3d/*.yaml)")
+    ap.add_argument("--data", required=True, help="nuScenes-schema dataroot")
+    ap.add_argument("--version", required=True, help="e.g. v1.0-mini, v1.0-trainval, v1.0-synthetic")
+    ap.add_argument("--train-split", required=True)
+    ap.add_argument("--val-split", required=True)
+    ap.add_argument("--painted", help="painting store root (needed when points.channels is 16)")
+    ap.add_argument("--painted-val", help="painting store of the val split, when not under --painted")
+    ap.add_argument("--out", default="runs/det3d", help="output folder")
+    ap.add_argument("--device", default="cpu", help="cpu or cuda")
+    ap.add_argument("--resume", action="store_true", help="continue from OUT/checkpoint.pt")
+    ap.add_argument("--stop-after-epoch", type=int, help="stop (checkpointed) after this many epochs")
+    ap.add_argument("--gt-db", help="GT-sampling database folder (default OUT/gt_database; built when stale)")
+    ap.add_argument("--no-eval", action="store_true", help="skip the val-split evaluation")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
+    args = ap.parse_args(argv)
+    t0 = time.perf_counter()
+    try:
+        cfg = load_detector_config(args.config, args.set)
+        if args.device.startswith("cuda") and not torch.cuda.is_available():
+            raise ConfigError("--device", "cuda was asked for but torch sees no CUDA device")
+        dist_info = init_distributed(args.device)
+        if dist_info.world_size > 1 and not args.device.startswith("cuda"):
+            torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(os.environ.get("LOCAL_WORLD_SIZE", "1"))))
+        device = f"cuda:{dist_info.local_rank}" if args.device.startswith("cuda") else "cpu"
+        if device.startswith("cuda"):
+            torch.cuda.set_device(device)
+        train = DataSpec(args.data, args.version, args.train_split, args.painted)
+        result = train_detector(cfg, train, args.out, device, dist_info, args.resume, args.stop_after_epoch, args.gt_db)
+        info = {"config": args.config, "overrides": args.set, "seed": cfg.train.seed, "world_size": dist_info.world_size,
+                "device": args.device, "epochs_done": result.epochs_done, "steps": result.steps,
+                "train_wall_s": round(result.wall_s, 2)}
+        if dist_info.is_main and result.finished and not args.no_eval:
+            val = DataSpec(args.data, args.version, args.val_split, args.painted_val or args.painted)
+            t1 = time.perf_counter()
+            summary = evaluate_detector(load_model(Path(args.out) / "model.pt", device), val, args.out, device)
+            info.update(eval_wall_s=round(time.perf_counter() - t1, 2), mean_ap=summary["mean_ap"],
+                        nd_score=summary["nd_score"])
+            print(f"{args.val_split}: {summary_line(summary)}")
+        if dist_info.is_main:
+            write_run_info(args.out, {**info, "wall_s": round(time.perf_counter() - t0, 2)})
+    except (DataError, ConfigError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    finally:
+        if torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
