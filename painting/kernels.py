@@ -10,7 +10,8 @@ Design (measured in scripts/bench_painting.py, docs/BENCHMARKS.md):
 - Exact IEEE operation order, no ``fastmath`` reassociation or FMA contraction: the benchmark's numpy
   reference reproduces the outputs bit for bit, and results do not depend on the machine's vector width.
 - float16 score maps are read in place as uint16 bit patterns and widened exactly by LLVM's half -> float
-  conversion (numba has no float16 type; on x86 this is the F16C instruction).
+  conversion (numba has no float16 type; on x86 this is the F16C instruction). The map dtype is a run-time
+  flag per camera, so the kernel compiles once (cached on disk) for every input.
 - Camera combination is a function of the *set* of score rows, never of camera order: the candidate rows
   are ranked by a total order on values (lower background first, then higher class scores
   lexicographically), and ``mean`` sums in that rank order.
@@ -42,19 +43,23 @@ def _half_bits_to_f32(typingctx, h):
     return types.float32(h), codegen
 
 
-@intrinsic
-def _address_as_pointer(typingctx, address, proto):
-    """An int64 data address -> a typed pointer to elements of ``proto``'s dtype.
+def _pointer_intrinsic(dtype):
+    """An intrinsic turning an int64 data address into a typed pointer to ``dtype`` elements."""
+    ptr_t = types.CPointer(dtype)
 
-    The maps are passed as addresses (the caller keeps the arrays alive for the call) because numba's
-    typed List costs ~1 s of uncacheable compilation in every new process, and a tuple of arrays would
-    compile the kernel once per camera count.
-    """
-    ptr_t = types.CPointer(proto.dtype)
+    @intrinsic
+    def address_as_pointer(typingctx, address):
+        def codegen(context, builder, signature, args):
+            return builder.inttoptr(args[0], context.get_value_type(ptr_t))
+        return ptr_t(address), codegen
+    return address_as_pointer
 
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], context.get_value_type(ptr_t))
-    return ptr_t(address, proto), codegen
+
+# The maps are passed as data addresses (the caller keeps the arrays alive for the call), with a per-camera
+# float16/float32 flag read at run time: numba's typed List costs ~1 s of uncacheable compilation in every
+# new process, a tuple of arrays would compile once per camera count, and a dtype-typed argument once per dtype.
+_u16_pointer = _pointer_intrinsic(types.uint16)
+_f32_pointer = _pointer_intrinsic(types.float32)
 
 
 def to_f32(x):  # pragma: no cover - replaced by the overload inside numba code
@@ -155,29 +160,141 @@ def _box_outside(planes, v, box):
     return False
 
 
+@nb.njit(cache=True)
+def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half, min_depth,
+                  use_occ, zbuf, zoff, zgw, cell, occ_scale, abs_tol, xs, ys, zs, dz, du, dw, ok, box, rows, rsum,
+                  cnt, sbits, obits, bad):
+    """Stage 1 of a chunk: for every camera, the raw score row (and its sum) of every point it sees."""
+    zero = np.float32(0.0)
+    cnt[:m] = 0
+    sbits[:m] = 0
+    obits[:m] = 0
+    _load_chunk(points, i0, m, xs, ys, zs)
+    _chunk_box(xs, ys, zs, m, box)
+    for v in range(mats.shape[0]):
+        if _box_outside(planes, v, box):
+            continue
+        half = map_half[v]
+        m16 = nb.carray(_u16_pointer(map_addr[v]), (map_len[v] if half else 0,))
+        m32 = nb.carray(_f32_pointer(map_addr[v]), (0 if half else map_len[v],))
+        sx, sy = mscale[v, 0], mscale[v, 1]
+        mh, mw = mshape[v, 0], mshape[v, 1]
+        sc, sr, scol = mstride[v, 0], mstride[v, 1], mstride[v, 2]
+        _project_chunk(xs, ys, zs, m, mats, v, bounds[v, 0], bounds[v, 1], min_depth, dz, du, dw, ok)
+        for il in range(m):
+            if not ok[il]:
+                continue
+            d = dz[il]
+            if use_occ:
+                iu = np.int64(np.floor(du[il]))
+                iw = np.int64(np.floor(dw[il]))
+                zc = zbuf[zoff[v] + (iw // cell[v]) * zgw[v] + iu // cell[v]]
+                if d > zc * occ_scale + abs_tol:
+                    obits[il] |= 1 << v
+                    continue
+            mc = min(np.int64(np.floor(du[il] * sx)), mw - 1)
+            mr = min(np.int64(np.floor(dw[il] * sy)), mh - 1)
+            base = mr * sr + mc * scol
+            k = cnt[il]
+            s = zero
+            neg = False
+            for c in range(NS):
+                j = base + c * sc
+                val = to_f32(m16[j]) if half else m32[j]
+                neg |= val < zero
+                rows[il, k, c] = val
+                s += val
+            if neg or not (s > zero and s <= BIG):   # NaN/inf make s fail too
+                bad[v] = 1
+                continue
+            rsum[il, k] = s
+            cnt[il] = k + 1
+            sbits[il] |= 1 << v
+
+
+@nb.njit(cache=True)
+def _combine_chunk(points, i0, m, policy, rows, rsum, cnt, sbits, obits, acc, order, out, seen, occluded):
+    """Stage 2 of a chunk: write the raw channels and the cameras' rows combined by the policy."""
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    for il in range(m):
+        i = i0 + il
+        for c in range(5):
+            out[i, c] = points[i, c]
+        seen[i] = sbits[il]
+        occluded[i] = obits[il]
+        k = cnt[il]
+        if k == 0:
+            for c in range(NS):
+                out[i, 5 + c] = zero
+            continue
+        if k == 1:                  # the common case: one camera, its row renormalised to sum 1
+            inv = one / rsum[il, 0]
+            for c in range(NS):
+                out[i, 5 + c] = rows[il, 0, c] * inv
+            continue
+        for j in range(k):
+            inv = one / rsum[il, j]
+            for c in range(NS):
+                rows[il, j, c] = rows[il, j, c] * inv
+        if policy == POLICY_MAX_FOREGROUND:
+            best = 0
+            for j in range(1, k):
+                if _better(rows, j, best, il):
+                    best = j
+            for c in range(NS):
+                out[i, 5 + c] = rows[il, best, c]
+        elif policy == POLICY_MEAN:
+            for j in range(k):                     # insertion sort by rank: order-independent sum
+                order[j] = j
+                q = j
+                while q > 0 and _better(rows, order[q], order[q - 1], il):
+                    order[q], order[q - 1] = order[q - 1], order[q]
+                    q -= 1
+            for c in range(NS):
+                acc[c] = rows[il, order[0], c]
+            for j in range(1, k):
+                for c in range(NS):
+                    acc[c] += rows[il, order[j], c]
+            kf = np.float32(k)
+            for c in range(NS):
+                out[i, 5 + c] = acc[c] / kf
+        else:                                      # elementwise max, renormalised
+            s = zero
+            for c in range(NS):
+                mx = rows[il, 0, c]
+                for j in range(1, k):
+                    mx = max(mx, rows[il, j, c])
+                acc[c] = mx
+                s += mx
+            inv = one / s
+            for c in range(NS):
+                out[i, 5 + c] = acc[c] * inv
+
+
 @nb.njit(parallel=True, cache=True)
-def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, proto, min_depth,
-                 policy,
-                 use_occ, zbuf, zoff, zgw, cell, rel_tol, abs_tol, nthreads, out, seen, occluded, bad):
+def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half, min_depth,
+                 policy, use_occ, zbuf, zoff, zgw, cell, rel_tol, abs_tol, nthreads, out, seen, occluded, bad):
     """Paint ``points`` [N, 5] into ``out`` [N, 16] (see ``painting.paint.paint``).
 
     mats [V, 12] the top three rows of each lidar2img; planes [V, 5, 4] float64 frustum half-spaces (chunks
-    wholly outside one are skipped for that camera: most chunk/camera pairs); bounds [V, 2] image (W, H); mscale [V, 2] map pixels
-    per image pixel (sx, sy); mshape [V, 2] map (h, w); mstride [V, 3] element strides (channel, row, col)
-    into camera v's flat map buffer of ``map_len[v]`` elements at address ``map_addr[v]``, of ``proto``'s
-    dtype (uint16 float16 bits, or float32); zbuf the dilated z-buffers (flat, camera v at zoff[v], width zgw[v]).
-    seen / occluded [N] get bit v set when camera v paints / is refused by the occlusion filter; bad[v] is
-    set when camera v's map holds a pixel that is negative, not finite or sums to <= 0 (that pixel is skipped).
+    wholly outside one are skipped for that camera: most chunk/camera pairs); bounds [V, 2] image (W, H);
+    mscale [V, 2] map pixels per image pixel (sx, sy); mshape [V, 2] map (h, w); mstride [V, 3] element
+    strides (channel, row, col) into camera v's flat map buffer of ``map_len[v]`` elements at address
+    ``map_addr[v]``, float16 (bits) where ``map_half[v]`` else float32; zbuf the dilated z-buffers
+    (flat, camera v at zoff[v], width zgw[v], cells of cell[v] px). seen / occluded [N] get bit v set when
+    camera v paints / is refused by the occlusion filter; bad[v] is set when camera v's map holds a pixel
+    that is negative, not finite or sums to <= 0 (that pixel is skipped). This parallel shell only hands out
+    chunks: the work is in two plain functions, which keeps numba's (slow) parallel compilation small.
     """
     n = points.shape[0]
-    nv = mats.shape[0]
-    one = np.float32(1.0)
-    zero = np.float32(0.0)
-    occ_scale = one + rel_tol
+    nv = max(mats.shape[0], 1)
+    occ_scale = np.float32(1.0) + rel_tol
     nchunks = (n + CHUNK - 1) // CHUNK
     nthreads = min(nthreads, max(nchunks, 1))   # an argument: get_num_threads() would block caching
     for t in prange(nthreads):
-        rows = np.empty((CHUNK, max(nv, 1), NS), np.float32)
+        rows = np.empty((CHUNK, nv, NS), np.float32)
+        rsum = np.empty((CHUNK, nv), np.float32)
         cnt = np.empty(CHUNK, np.int64)
         sbits = np.empty(CHUNK, np.int64)
         obits = np.empty(CHUNK, np.int64)
@@ -188,108 +305,16 @@ def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr
         du = np.empty(CHUNK, np.float32)
         dw = np.empty(CHUNK, np.float32)
         ok = np.empty(CHUNK, np.bool_)
-        rsum = np.empty((CHUNK, max(nv, 1)), np.float32)
         acc = np.empty(NS, np.float32)
-        order = np.empty(max(nv, 1), np.int64)
+        order = np.empty(nv, np.int64)
         box = np.empty(6, np.float64)
         for ch in range(t, nchunks, nthreads):
             i0 = ch * CHUNK
             m = min(n, i0 + CHUNK) - i0
-            cnt[:m] = 0
-            sbits[:m] = 0
-            obits[:m] = 0
-            _load_chunk(points, i0, m, xs, ys, zs)
-            _chunk_box(xs, ys, zs, m, box)
-            for v in range(nv):
-                if _box_outside(planes, v, box):
-                    continue
-                mv = nb.carray(_address_as_pointer(map_addr[v], proto), (map_len[v],))
-                width, height = bounds[v, 0], bounds[v, 1]
-                sx, sy = mscale[v, 0], mscale[v, 1]
-                mh, mw = mshape[v, 0], mshape[v, 1]
-                sc, sr, scol = mstride[v, 0], mstride[v, 1], mstride[v, 2]
-                _project_chunk(xs, ys, zs, m, mats, v, width, height, min_depth, dz, du, dw, ok)
-                for il in range(m):
-                    if not ok[il]:
-                        continue
-                    d = dz[il]
-                    if use_occ:
-                        iu = np.int64(np.floor(du[il]))
-                        iw = np.int64(np.floor(dw[il]))
-                        zc = zbuf[zoff[v] + (iw // cell[v]) * zgw[v] + iu // cell[v]]
-                        if d > zc * occ_scale + abs_tol:
-                            obits[il] |= 1 << v
-                            continue
-                    mc = min(np.int64(np.floor(du[il] * sx)), mw - 1)
-                    mr = min(np.int64(np.floor(dw[il] * sy)), mh - 1)
-                    base = mr * sr + mc * scol
-                    k = cnt[il]
-                    s = zero
-                    neg = False
-                    for c in range(NS):
-                        val = to_f32(mv[base + c * sc])
-                        neg |= val < zero
-                        rows[il, k, c] = val
-                        s += val
-                    if neg or not (s > zero and s <= BIG):   # NaN/inf make s fail too
-                        bad[v] = 1
-                        continue
-                    rsum[il, k] = s
-                    cnt[il] = k + 1
-                    sbits[il] |= 1 << v
-            for il in range(m):
-                i = i0 + il
-                for c in range(5):
-                    out[i, c] = points[i, c]
-                seen[i] = sbits[il]
-                occluded[i] = obits[il]
-                k = cnt[il]
-                if k == 0:
-                    for c in range(NS):
-                        out[i, 5 + c] = zero
-                    continue
-                if k == 1:                  # the common case: one camera, its row renormalised to sum 1
-                    inv = one / rsum[il, 0]
-                    for c in range(NS):
-                        out[i, 5 + c] = rows[il, 0, c] * inv
-                    continue
-                for j in range(k):
-                    inv = one / rsum[il, j]
-                    for c in range(NS):
-                        rows[il, j, c] = rows[il, j, c] * inv
-                if policy == POLICY_MAX_FOREGROUND:
-                    best = 0
-                    for j in range(1, k):
-                        if _better(rows, j, best, il):
-                            best = j
-                    for c in range(NS):
-                        out[i, 5 + c] = rows[il, best, c]
-                elif policy == POLICY_MEAN:
-                    for j in range(k):                     # insertion sort by rank: order-independent sum
-                        order[j] = j
-                        q = j
-                        while q > 0 and _better(rows, order[q], order[q - 1], il):
-                            order[q], order[q - 1] = order[q - 1], order[q]
-                            q -= 1
-                    for c in range(NS):
-                        acc[c] = rows[il, order[0], c]
-                    for j in range(1, k):
-                        for c in range(NS):
-                            acc[c] += rows[il, order[j], c]
-                    kf = np.float32(k)
-                    for c in range(NS):
-                        out[i, 5 + c] = acc[c] / kf
-                else:                                      # elementwise max, renormalised
-                    s = zero
-                    for c in range(NS):
-                        mx = rows[il, 0, c]
-                        for j in range(1, k):
-                            mx = max(mx, rows[il, j, c])
-                        acc[c] = mx
-                        s += mx
-                    inv = one / s
-                    for c in range(NS):
-                        out[i, 5 + c] = acc[c] * inv
+            _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half,
+                          min_depth, use_occ, zbuf, zoff, zgw, cell, occ_scale, abs_tol, xs, ys, zs, dz, du, dw, ok,
+                          box, rows, rsum, cnt, sbits, obits, bad)
+            _combine_chunk(points, i0, m, policy, rows, rsum, cnt, sbits, obits, acc, order, out, seen, occluded)
 
 
 @nb.njit(parallel=True, cache=True)
@@ -320,10 +345,10 @@ def zbuffer_kernel(points, mats, bounds, min_depth, cell, zoff, zgw, zbuf):
                         zbuf[j] = d
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(cache=True)
 def min_filter_kernel(zbuf, zoff, zgw, zgh, rx, ry, out):
     """Separable (2 rx + 1) x (2 ry + 1) min filter of every camera's z-buffer (edges clamp)."""
-    for v in prange(zoff.shape[0]):
+    for v in range(zoff.shape[0]):   # cheap (tens of thousands of cells): not worth a parallel compile
         o, gw, gh = zoff[v], zgw[v], zgh[v]
         tmp = np.empty(gw * gh, np.float32)
         for r in range(gh):

@@ -92,7 +92,7 @@ class _KernelCameras:
     flats: tuple           # the 1-D map buffers: holding them keeps map_addr valid
     map_addr: np.ndarray   # [V] int64
     map_len: np.ndarray    # [V] int64
-    proto: np.ndarray      # one element of the maps' dtype
+    map_half: np.ndarray   # [V] bool: float16 bits (else float32)
 
     @staticmethod
     def pack(views: Sequence[CameraView], min_depth: float) -> "_KernelCameras":
@@ -107,14 +107,12 @@ class _KernelCameras:
             planes[v] = frustum_planes(mats[v].reshape(3, 4), view.width, view.height, min_depth)
             flat, mstride[v] = _flat_map(view.scores)
             flats.append(flat)
-        if len({f.dtype for f in flats}) > 1:   # one kernel specialisation per call: widen mixed maps
-            flats = [f.view(np.float16).astype(np.float32) if f.dtype == np.uint16 else f for f in flats]
         return _KernelCameras(
             mats, planes, np.array([(v.width, v.height) for v in views], np.float32).reshape(nv, 2),
             np.array([v.map_scale for v in views], np.float32).reshape(nv, 2),
             np.array([v.scores.shape[1:] for v in views], np.int64).reshape(nv, 2), mstride, tuple(flats),
             np.array([f.ctypes.data for f in flats], np.int64), np.array([len(f) for f in flats], np.int64),
-            flats[0][:1] if flats else np.zeros(1, np.float32))
+            np.array([f.dtype == np.uint16 for f in flats], np.bool_))
 
 
 def focal_length_px(lidar2img: np.ndarray) -> float:
@@ -169,7 +167,7 @@ def paint_detailed(points: np.ndarray, views: Sequence[CameraView], policy: str 
     occluded = np.empty(n, np.uint32)
     bad = np.zeros(max(nv, 1), np.uint8)
     kernels.paint_kernel(pts, cams.mats, cams.planes, cams.bounds, cams.mscale, cams.mshape, cams.mstride,
-                         cams.map_addr, cams.map_len, cams.proto, md, POLICIES.index(policy), bool(occ.enabled),
+                         cams.map_addr, cams.map_len, cams.map_half, md, POLICIES.index(policy), bool(occ.enabled),
                          zbuf, zoff, zgw, cell, np.float32(occ.rel_tol), np.float32(occ.abs_tol),
                          nb.get_num_threads(), out, seen, occluded, bad)
     if bad[:nv].any():

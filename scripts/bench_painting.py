@@ -1,11 +1,12 @@
 #!/usr/bin/env python
 """Benchmark the paint op against a straightforward per-camera numpy reference, in one process.
 
-    scripts/bench_painting.py [--data ../shared/realdata/nuscenes_sample] [--repeat 10] [--threads 2]
-        [--strides 4,1] [--runs 7]
+    scripts/bench_painting.py [--data ../shared/realdata/nuscenes_sample] [--threads 2] [--strides 4,1] [--runs 7]
 
-The real keyframe (all 34,688 points: min_distance 0) is repeated ``--repeat`` times to stand in for a
-10-sweep cloud (~347k points); the 6 cameras get random float16 score maps at each stride. Both
+The real keyframe stands in for a 10-sweep cloud by repetition, two ways: "raw x10" (all 34,688 points,
+min_distance 0, 8,274 of them self-hits within 1 m of the sensor: 346,880 points) and "reader x13" (the
+26,414 points the reader keeps with min_distance 1 m: 343,382 points). The 6 cameras get random float16
+score maps at each stride (full resolution 1600 x 900, or stride 4). Both
 implementations run on the same inputs; the outputs must be identical (bit for bit: the reference does the
 same float32 operations in the same order). Prints points x cameras per second, ms per frame and the
 speed-up, for the default policy with and without the occlusion filter.
@@ -134,38 +135,51 @@ def _time(fn, runs: int) -> tuple[float, object]:
     return float(np.median(ts)), out
 
 
+def _compare(points, views, occ, runs: int, threads: int) -> dict:
+    """Reference and kernel on the same inputs: times (median), throughput, bit-identity; plus 1 thread."""
+    from painting.paint import paint, set_threads
+    t_ref, ref = _time(lambda: reference_paint(points, views, occlusion=occ), max(1, runs // 3))
+    t_ours, ours = _time(lambda: paint(points, views, occlusion=occ), runs)
+    set_threads(1)
+    t_one, _ = _time(lambda: paint(points, views, occlusion=occ), runs)
+    set_threads(threads)
+    pc = len(points) * len(views)
+    return {"occlusion": occ is not None, "points": len(points), "cameras": len(views),
+            "ours_ms": round(t_ours * 1e3, 2), "ours_1thread_ms": round(t_one * 1e3, 2),
+            "reference_ms": round(t_ref * 1e3, 1), "speedup": round(t_ref / t_ours, 1),
+            "ours_Mpc_per_s": round(pc / t_ours / 1e6, 1), "reference_Mpc_per_s": round(pc / t_ref / 1e6, 1),
+            "identical": bool(np.array_equal(ref.view(np.uint32), ours.view(np.uint32))),
+            "seen": round(float((ours[:, 5:].sum(1) > 0).mean()), 4)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(REAL))
-    ap.add_argument("--repeat", type=int, default=10, help="copies of the keyframe (10 sweeps simulated)")
+    ap.add_argument("--clouds", default="raw,reader", help="which clouds: raw (x10), reader (x13)")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--strides", default="4,1", help="score-map strides to run")
     ap.add_argument("--runs", type=int, default=7)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
 
-    from painting.paint import paint, set_threads
+    from painting.paint import set_threads
     from scenes.sample_json import load_sample_json
     threads = set_threads(args.threads)
-    sample, _ = load_sample_json(args.data, min_distance=0.0)
-    points = np.ascontiguousarray(np.tile(sample.points, (args.repeat, 1)))
+    clouds = {"raw": (0.0, 10), "reader": (1.0, 13)}
     rng = np.random.default_rng(args.seed)
     load = os.getloadavg()
     results = []
-    for stride in (int(s) for s in args.strides.split(",")):
-        views = views_from_sample(sample, random_maps(sample, stride, rng))
-        for occ in (None, OcclusionConfig(enabled=True)):
-            t_ref, ref = _time(lambda: reference_paint(points, views, occlusion=occ), max(1, args.runs // 3))
-            t_ours, ours = _time(lambda: paint(points, views, occlusion=occ), args.runs)
-            same = bool(np.array_equal(ref.view(np.uint32), ours.view(np.uint32)))
-            pc = len(points) * len(views)
-            row = {"stride": stride, "occlusion": occ is not None, "points": len(points), "cameras": len(views),
-                   "ours_ms": round(t_ours * 1e3, 2), "reference_ms": round(t_ref * 1e3, 1),
-                   "speedup": round(t_ref / t_ours, 1), "ours_Mpc_per_s": round(pc / t_ours / 1e6, 1),
-                   "reference_Mpc_per_s": round(pc / t_ref / 1e6, 1), "identical": same,
-                   "seen": round(float((ours[:, 5:].sum(1) > 0).mean()), 4)}
-            results.append(row)
-            print(json.dumps(row), flush=True)
+    for cloud in args.clouds.split(","):
+        min_distance, repeat = clouds[cloud]
+        sample, _ = load_sample_json(args.data, min_distance=min_distance)
+        points = np.ascontiguousarray(np.tile(sample.points, (repeat, 1)))
+        for stride in (int(s) for s in args.strides.split(",")):
+            views = views_from_sample(sample, random_maps(sample, stride, rng))
+            for occ in (None, OcclusionConfig(enabled=True)):
+                row = _compare(points, views, occ, args.runs, threads)
+                row = {"cloud": f"{cloud} x{repeat}", "stride": stride, **row}
+                results.append(row)
+                print(json.dumps(row), flush=True)
     print(json.dumps({"threads": threads, "loadavg_before": [round(x, 2) for x in load],
                       "loadavg_after": [round(x, 2) for x in os.getloadavg()], "cpus": os.cpu_count()}))
     return 0 if all(r["identical"] for r in results) else 1

@@ -1,0 +1,57 @@
+"""scripts/paint_dataset.py --seg: a seg2d checkpoint through the adapter into a painted store (tiny world).
+
+The checkpoint is an untrained model saved with seg2d's own API: this checks the wiring (checkpoint loading,
+image order, map contract, manifest), not segmentation quality.
+"""
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from painting.store import PaintedStore
+from scenes.synthetic import VAL_SPLIT, VERSION
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("paint_dataset", REPO / "scripts" / "paint_dataset.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_seg_checkpoint_paints_a_store(tiny_world_root, tmp_path, capsys):
+    torch = pytest.importorskip("torch")
+    from seg2d.checkpoint import save_checkpoint
+    from seg2d.config import Seg2DConfig
+    from seg2d.model import build_model
+    torch.manual_seed(0)
+    cfg = Seg2DConfig()
+    ckpt = tmp_path / "seg.pt"
+    save_checkpoint(ckpt, build_model(cfg), cfg)
+    out = tmp_path / "store"
+    rc = _script().main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT, "--seg", str(ckpt),
+                         "--seg-input-scale", "0.25", "--shard", "0/3", "--out", str(out), "--quiet"])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["painted"] == 1                     # shard 0 of 3: the first of the 3 val samples
+    store = PaintedStore(out, split=VAL_SPLIT, nsweeps=10)
+    assert len(store.tokens) == 1 and len(store.missing) == 2
+    src = store.manifest["source"]
+    assert src["kind"] == "seg2d" and len(src["checkpoint_sha256"]) == 64 and src["input_scale"] == 0.25
+    pts = store.load(store.tokens[0])
+    seen = pts[:, 5:].sum(axis=1) > 0
+    assert seen.mean() > 0.5
+    np.testing.assert_allclose(pts[seen, 5:].sum(axis=1), 1.0, atol=1e-6)
+
+
+def test_seg_missing_checkpoint_is_a_clear_error(tiny_world_root, tmp_path, capsys):
+    pytest.importorskip("torch")
+    rc = _script().main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT,
+                         "--seg", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "s"), "--quiet"])
+    assert rc == 2 and "checkpoint not found" in capsys.readouterr().err
