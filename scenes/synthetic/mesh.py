@@ -131,14 +131,22 @@ class SceneMesh:
     frame_colors: np.ndarray
     frame_seed: np.ndarray
     _scene: o3d.t.geometry.RaycastingScene | None = None
+    _tensors: tuple | None = None
+
+    @property
+    def tensors(self) -> tuple:
+        """(vertices float32, triangles uint32) as open3d tensors, converted once."""
+        if self._tensors is None:
+            self._tensors = (o3d.core.Tensor(np.ascontiguousarray(self.vertices, np.float32)),
+                             o3d.core.Tensor(np.ascontiguousarray(self.triangles, np.uint32)))
+        return self._tensors
 
     @property
     def scene(self) -> o3d.t.geometry.RaycastingScene:
         if self._scene is None:
             self._scene = o3d.t.geometry.RaycastingScene()
             if len(self.triangles):
-                self._scene.add_triangles(o3d.core.Tensor(self.vertices.astype(np.float32)),
-                                          o3d.core.Tensor(self.triangles.astype(np.uint32)))
+                self._scene.add_triangles(*self.tensors)
         return self._scene
 
     def cast(self, origins: np.ndarray, dirs: np.ndarray, nthreads: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -214,19 +222,29 @@ class Hits:
 
 
 class RayWorld:
-    """A static mesh (built once per scene) and a dynamic one (rebuilt per timestamp), cast together."""
+    """The static mesh (assembled once per scene) and the dynamic one (objects posed at one timestamp).
 
-    def __init__(self, static: SceneMesh, dynamic: SceneMesh, nthreads: int = 1):
-        self.static, self.dynamic, self.nthreads = static, dynamic, nthreads
+    ``merged=True`` (the default) builds one raycasting scene holding both, once per timestamp;
+    ``merged=False`` casts against a static scene built once and a small dynamic one. The merged build
+    measured ~13 % less CPU per keyframe (scripts/bench_synthetic.py): one BVH traversal per ray costs
+    less than two, and rebuilding ~50k triangles takes only a few milliseconds.
+    """
+
+    def __init__(self, static: SceneMesh, dynamic: SceneMesh, nthreads: int = 1, merged: bool = True):
+        self.static, self.dynamic, self.nthreads, self.merged = static, dynamic, nthreads, merged
         self.frames = np.concatenate([static.frames, dynamic.frames]).astype(np.float32)
         self.frame_colors = np.concatenate([static.frame_colors, dynamic.frame_colors])
         self.frame_seed = np.concatenate([static.frame_seed, dynamic.frame_seed])
-        n0 = len(static.triangles)
-        self._n_static = n0
+        self._n_static = len(static.triangles)
         # per-triangle tables of both meshes, dynamic after static; the last row answers misses
         self.tri_material = np.concatenate([static.tri_material, dynamic.tri_material, [0]]).astype(np.int16)
         self.tri_owner = np.concatenate([static.tri_owner, dynamic.tri_owner, [-1]]).astype(np.int32)
         self.tri_frame = np.concatenate([static.tri_frame, dynamic.tri_frame + len(static.frames), [0]]).astype(np.int32)
+        self._scene = None
+        if merged and len(dynamic.triangles):
+            self._scene = o3d.t.geometry.RaycastingScene()
+            self._geom_static = self._scene.add_triangles(*static.tensors) if len(static.triangles) else -1
+            self._scene.add_triangles(*dynamic.tensors)
 
     def cast(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
         n = len(dirs)
@@ -234,13 +252,21 @@ class RayWorld:
         rays[:, :3] = origins
         rays[:, 3:] = dirs
         tensor = o3d.core.Tensor(rays)
-        t, prim, normal = self._one(self.static, tensor, n)
-        if len(self.dynamic.triangles):
-            t1, p1, n1 = self._one(self.dynamic, tensor, n)
-            dyn = t1 < t
-            t = np.where(dyn, t1, t)
-            prim = np.where(dyn, p1 + self._n_static, prim)
-            normal = np.where(dyn[:, None], n1, normal)
+        if self._scene is not None:
+            out = self._scene.cast_rays(tensor, nthreads=self.nthreads)
+            t = out["t_hit"].numpy()
+            prim = out["primitive_ids"].numpy().astype(np.int64)
+            dyn = out["geometry_ids"].numpy() != self._geom_static
+            prim = np.where(dyn, prim + self._n_static, prim)
+            normal = out["primitive_normals"].numpy()
+        else:
+            t, prim, normal = self._one(self.static, tensor, n)
+            if len(self.dynamic.triangles):
+                t1, p1, n1 = self._one(self.dynamic, tensor, n)
+                dyn = t1 < t
+                t = np.where(dyn, t1, t)
+                prim = np.where(dyn, p1 + self._n_static, prim)
+                normal = np.where(dyn[:, None], n1, normal)
         prim = np.where(np.isfinite(t), prim, len(self.tri_material) - 1)
         return Hits(t, normal, self.tri_material[prim], self.tri_owner[prim], self.tri_frame[prim])
 

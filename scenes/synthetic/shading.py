@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from scenes.synthetic import materials as M
@@ -177,45 +178,65 @@ def albedo(world: RayWorld, hits: Hits, p: np.ndarray, ground: GroundRaster) -> 
     return mat, np.clip(col * k[:, None], 0, 1)
 
 
+@numba.njit(cache=True)
+def _light_kernel(dirs, t, normal, alb, spec, emit, sunvis, sun, sun_rgb, sky_rgb, zenith, horizon, haze, out):
+    """Per ray: sky if it missed; else sun (Lambert, times ``sunvis``) + sky hemisphere ambient, a
+    Fresnel-weighted sky reflection where the material is specular, emission, then haze."""
+    for i in range(len(t)):
+        dx, dy, dz = dirs[i, 0], dirs[i, 1], dirs[i, 2]
+        if not np.isfinite(t[i]):
+            a = max(dz, 0.0) ** 0.6
+            g = max(dx * sun[0] + dy * sun[1] + dz * sun[2], 0.0) ** 64 * 1.5
+            for c in range(3):
+                out[i, c] = horizon[c] * (1 - a) + zenith[c] * a + g * sun_rgb[c]
+            continue
+        nx, ny, nz = normal[i, 0], normal[i, 1], normal[i, 2]
+        dn = nx * dx + ny * dy + nz * dz
+        if dn > 0:  # face the viewer
+            nx, ny, nz, dn = -nx, -ny, -nz, -dn
+        lam = max(nx * sun[0] + ny * sun[1] + nz * sun[2], 0.0) * sunvis[i]
+        amb = 0.55 + 0.45 * nz
+        f = 0.0
+        rx = ry = rz = 0.0
+        if spec[i] > 0:
+            rx, ry, rz = dx - 2 * dn * nx, dy - 2 * dn * ny, dz - 2 * dn * nz
+            f = spec[i] * (0.15 + 0.85 * (1 - abs(dn)) ** 4)
+        fog = np.exp(-t[i] / haze)
+        ar = max(rz, 0.0) ** 0.6
+        gr = max(rx * sun[0] + ry * sun[1] + rz * sun[2], 0.0) ** 64 * 1.5
+        for c in range(3):
+            v = alb[i, c] * (lam * sun_rgb[c] + amb * sky_rgb[c])
+            if f > 0:
+                env = horizon[c] * (1 - ar) + zenith[c] * ar + gr * sun_rgb[c] if rz > 0 else 0.25 * sky_rgb[c]
+                v = v * (1 - f) + f * env
+            v += emit[i] * alb[i, c]
+            out[i, c] = v * fog + horizon[c] * (1 - fog)
+
+
 def shade(world: RayWorld, hits: Hits, origin: np.ndarray, dirs: np.ndarray, light: Lighting,
           ground: GroundRaster, shadow=None) -> tuple[np.ndarray, np.ndarray]:
     """Linear radiance [N, 3] of rays from one ``origin`` [3] (sky where they miss) and the resolved
     material [N] (-1 for sky). ``shadow``: (ShadowMap, raster) darkening the sun on the ground."""
-    out = np.empty((len(dirs), 3), np.float32)
-    mat_all = np.full(len(dirs), -1, np.int16)
+    n_rays = len(dirs)
+    mat_all = np.full(n_rays, -1, np.int16)
+    alb_all = np.zeros((n_rays, 3), np.float32)
+    sunvis = np.ones(n_rays, np.float32)
     hi = np.flatnonzero(hits.hit)
-    mi = np.flatnonzero(~hits.hit)
-    if len(mi):
-        out[mi] = light.sky(dirs[mi])
-    if not len(hi):
-        return out, mat_all
-    d = dirs[hi].astype(np.float32)
-    t = hits.t[hi]
-    p = origin.astype(np.float32) + d * t[:, None]
-    sub = Hits(t, hits.normal[hi], hits.material[hi], hits.owner[hi], hits.frame[hi])
-    n = sub.normal
-    facing = np.einsum("ij,ij->i", n, d)
-    n = n * np.where(facing > 0, -1.0, 1.0).astype(np.float32)[:, None]      # face the viewer
-    mat, alb = albedo(world, sub, p, ground)
-    lam = np.clip(np.einsum("ij,j->i", n, light.sun.astype(np.float32)), 0, None)
-    if shadow is not None:
-        gi = np.flatnonzero((p[:, 2] < 0.3) & (n[:, 2] > 0.7))
-        lam[gi] *= shadow[0].lit(shadow[1], p[gi, :2])
-    amb = 0.55 + 0.45 * n[:, 2]
-    c = alb * (lam[:, None] * light.sun_rgb.astype(np.float32) + amb[:, None] * light.sky_rgb.astype(np.float32))
-    spec = M.SPECULAR[mat]
-    j = np.flatnonzero(spec > 0)
-    if len(j):
-        dd, nn = d[j], n[j]
-        dn = np.einsum("ij,ij->i", dd, nn)
-        r = dd - 2 * dn[:, None] * nn
-        env = np.where(r[:, 2:3] > 0, light.sky(r), 0.25 * light.sky_rgb).astype(np.float32)
-        f = (spec[j] * (0.15 + 0.85 * (1 - np.abs(dn)) ** 4))[:, None]
-        c[j] = c[j] * (1 - f) + f * env
-    e = np.flatnonzero(M.EMISSIVE[mat] > 0)
-    if len(e):
-        c[e] += M.EMISSIVE[mat[e]][:, None] * alb[e]
-    fog = np.exp(-t / np.float32(light.haze_m))[:, None]
-    out[hi] = c * fog + light.horizon.astype(np.float32) * (1 - fog)
-    mat_all[hi] = mat
+    if len(hi):
+        t = hits.t[hi]
+        p = origin.astype(np.float32) + dirs[hi] * t[:, None]
+        sub = Hits(t, hits.normal[hi], hits.material[hi], hits.owner[hi], hits.frame[hi])
+        mat, alb = albedo(world, sub, p, ground)
+        mat_all[hi], alb_all[hi] = mat, alb
+        if shadow is not None:  # ground-level, upward-facing hits
+            g = np.flatnonzero((p[:, 2] < 0.3) & (np.abs(sub.normal[:, 2]) > 0.7))
+            sunvis[hi[g]] = shadow[0].lit(shadow[1], p[g, :2])
+    safe = np.maximum(mat_all, 0)
+    spec = np.where(mat_all >= 0, M.SPECULAR[safe], 0).astype(np.float32)
+    emit = np.where(mat_all >= 0, M.EMISSIVE[safe], 0).astype(np.float32)
+    out = np.empty((n_rays, 3), np.float32)
+    f32 = lambda a: np.ascontiguousarray(a, np.float32)  # noqa: E731
+    _light_kernel(f32(dirs), f32(hits.t), f32(hits.normal), alb_all, spec, emit, sunvis, f32(light.sun),
+                  f32(light.sun_rgb), f32(light.sky_rgb), f32(light.zenith), f32(light.horizon),
+                  np.float32(light.haze_m), out)
     return out, mat_all
