@@ -28,22 +28,32 @@ CLASS_COLOURS = np.array([
     [120, 255, 0],     # traffic_cone
     [255, 255, 255],   # barrier
 ], np.uint8)
-LEGEND_H = 28
+LEGEND_ROW_H = 22
+LEGEND_ITEM_W = 190
 
 
-def _downscale(img: np.ndarray, f: int) -> np.ndarray:
-    if f == 1:
-        return img.copy()
-    h, w = img.shape[0] // f * f, img.shape[1] // f * f
-    return img[:h, :w].reshape(h // f, f, w // f, f, 3).mean(axis=(1, 3)).astype(np.uint8)
+def _rescale(img: np.ndarray, scale: float) -> np.ndarray:
+    """Box-average down by an integer factor, or repeat pixels up by one."""
+    if scale < 1:
+        f = int(round(1 / scale))
+        h, w = img.shape[0] // f * f, img.shape[1] // f * f
+        return img[:h, :w].reshape(h // f, f, w // f, f, 3).mean(axis=(1, 3)).astype(np.uint8)
+    k = int(round(scale))
+    return np.repeat(np.repeat(img, k, axis=0), k, axis=1) if k > 1 else img.copy()
+
+
+def _scale_for(width: int, target_width: int) -> float:
+    if width >= target_width:
+        return 1.0 / max(1, int(round(width / target_width)))
+    return float(max(1, int(round(target_width / width))))
 
 
 def draw_camera(image: np.ndarray, painted: np.ndarray, lidar2img: np.ndarray, min_depth: float = 1.0,
-                target_width: int = 800, dot: int = 2) -> np.ndarray:
-    """One camera's image (downscaled to about ``target_width``) with its painted points drawn on it."""
+                target_width: int = 800, dot: int = 1) -> np.ndarray:
+    """One camera's image (rescaled by an integer factor to about ``target_width``) with its painted points."""
     h, w = image.shape[:2]
-    f = max(1, int(round(w / target_width)))
-    canvas = _downscale(image, f)
+    scale = _scale_for(w, target_width)
+    canvas = _rescale(image, scale)
     ch, cw = canvas.shape[:2]
     scores = painted[:, 5:]
     seen = scores.sum(axis=1) > 0
@@ -51,7 +61,7 @@ def draw_camera(image: np.ndarray, painted: np.ndarray, lidar2img: np.ndarray, m
     keep = np.flatnonzero(valid & seen)
     keep = keep[np.argsort(-depth[keep], kind="stable")]                 # far first
     cls = scores[keep].argmax(axis=1)
-    px = np.floor((uv[keep] + 0.5) / f).astype(np.int64)                 # canvas pixel (col, row)
+    px = np.floor((uv[keep] + 0.5) * scale).astype(np.int64)             # canvas pixel (col, row)
     for fg in (False, True):
         sel = (cls > 0) == fg
         r = dot if fg else 0
@@ -77,16 +87,17 @@ def render_preview(sample: Sample, painted: np.ndarray, images: Mapping[str, np.
     tw = max(t.shape[1] for t in tiles)
     ncol = min(3, len(tiles))
     nrow = -(-len(tiles) // ncol)
-    mosaic = np.zeros((nrow * th + LEGEND_H, ncol * tw, 3), np.uint8)
+    per_row = max(1, (ncol * tw) // LEGEND_ITEM_W)
+    legend_rows = -(-len(SCORE_CHANNELS) // per_row)
+    mosaic = np.zeros((nrow * th + legend_rows * LEGEND_ROW_H + 6, ncol * tw, 3), np.uint8)
     captions = []
     for k, (name, tile) in enumerate(zip(names, tiles)):
         r, c = divmod(k, ncol)
         mosaic[r * th:r * th + tile.shape[0], c * tw:c * tw + tile.shape[1]] = tile
         captions.append((name, c * tw + 6, r * th + 20))
-    y0 = nrow * th
-    step = mosaic.shape[1] // len(SCORE_CHANNELS)
     for k, name in enumerate(SCORE_CHANNELS):
-        x0 = k * step + 4
-        mosaic[y0 + 8:y0 + 20, x0:x0 + 12] = CLASS_COLOURS[k]
-        captions.append((name, x0 + 16, y0 + 19))
+        r, c = divmod(k, per_row)
+        x0, y0 = c * LEGEND_ITEM_W + 6, nrow * th + r * LEGEND_ROW_H + 6
+        mosaic[y0 + 3:y0 + 15, x0:x0 + 12] = CLASS_COLOURS[k]
+        captions.append((name, x0 + 18, y0 + 14))
     return mosaic, captions
