@@ -17,6 +17,7 @@ __all__ = [
     "dice_loss",
     "pairwise_loss_map",
     "pairwise_loss",
+    "pairwise_weights",
     "projection_loss",
 ]
 
@@ -45,16 +46,21 @@ def dice_loss(x: torch.Tensor, target: torch.Tensor, eps: float = 1e-5) -> torch
     return 1.0 - 2.0 * inter / union
 
 
-def projection_loss(mask_probs: torch.Tensor, bitmasks: torch.Tensor) -> torch.Tensor:
+def projection_loss(
+    mask_probs: torch.Tensor, bitmasks: torch.Tensor, normaliser: torch.Tensor | float | None = None
+) -> torch.Tensor:
     """Mean over instances of dice(max_y) + dice(max_x) between mask probabilities and box bitmasks.
 
     Args:
         mask_probs: [P, Hm, Wm] sigmoid of the mask logits.
         bitmasks: [P, Hm, Wm] box bitmask of each instance's ground-truth box.
+        normaliser: divide the sum by this instead of P (DDP: the mean P over workers).
     """
     loss_x = dice_loss(mask_probs.max(dim=1).values, bitmasks.max(dim=1).values)  # projection onto x
     loss_y = dice_loss(mask_probs.max(dim=2).values, bitmasks.max(dim=2).values)  # projection onto y
-    return (loss_x + loss_y).mean()
+    if normaliser is None:
+        return (loss_x + loss_y).mean()
+    return (loss_x + loss_y).sum() / normaliser
 
 
 def color_similarity(
@@ -100,6 +106,7 @@ def pairwise_loss(
     color_thresh: float = 0.3,
     kernel_size: int = 3,
     dilation: int = 2,
+    normaliser: torch.Tensor | float | None = None,
 ) -> torch.Tensor:
     """Mean pairwise loss over the edges whose colour similarity >= threshold and whose centre is in the box.
 
@@ -107,7 +114,15 @@ def pairwise_loss(
         mask_logits: [P, Hm, Wm].
         similarity: [P, 8, Hm, Wm] colour similarity of each instance's image.
         bitmasks: [P, Hm, Wm] box bitmask of each instance's ground-truth box.
+        normaliser: divide by this instead of the number of edges (DDP: the mean count over workers).
     """
     losses = pairwise_loss_map(mask_logits, kernel_size, dilation)
-    weights = (similarity >= color_thresh).to(losses.dtype) * bitmasks[:, None]
-    return (losses * weights).sum() / weights.sum().clamp(min=1.0)
+    weights = pairwise_weights(similarity, bitmasks, color_thresh)
+    if normaliser is None:
+        normaliser = weights.sum().clamp(min=1.0)
+    return (losses * weights).sum() / normaliser
+
+
+def pairwise_weights(similarity: torch.Tensor, bitmasks: torch.Tensor, color_thresh: float = 0.3) -> torch.Tensor:
+    """[P, 8, Hm, Wm] 0/1: the edges the pairwise loss counts (similar colour, centre inside the box)."""
+    return (similarity >= color_thresh).to(similarity.dtype) * bitmasks[:, None]

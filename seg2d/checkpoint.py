@@ -1,6 +1,8 @@
 """Segmenter checkpoints: state dict + resolved config + git commit (CONVENTIONS "Checkpoints").
 
 Loadable with ``torch.load(..., weights_only=True)``: only tensors, strings, numbers, lists and dicts.
+A training checkpoint also holds the optimizer state and the number of finished iterations, which is
+all ``--resume`` needs (every random draw is a function of seed and iteration: :mod:`seg2d.schedule`).
 """
 from __future__ import annotations
 
@@ -10,11 +12,13 @@ from typing import Any
 
 import torch
 
+from scenes.fileio import atomic_path
+
 from .config import Seg2DConfig
 from .config_io import config_from_dict, config_to_dict
 from .model import LWSISModel, build_model
 
-__all__ = ["git_commit", "load_checkpoint", "save_checkpoint"]
+__all__ = ["git_commit", "git_dirty", "load_checkpoint", "load_payload", "save_checkpoint"]
 
 
 def git_commit(cwd: str | Path | None = None) -> str:
@@ -27,19 +31,43 @@ def git_commit(cwd: str | Path | None = None) -> str:
         return "unknown"
 
 
-def save_checkpoint(path: str | Path, model: LWSISModel, cfg: Seg2DConfig, extra: dict[str, Any] | None = None) -> None:
+def git_dirty(cwd: str | Path | None = None) -> bool | None:
+    """Whether tracked files differ from HEAD (a run from a dirty checkout says so), None outside git."""
+    try:
+        out = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                             cwd=cwd or Path(__file__).resolve().parent, capture_output=True, text=True, timeout=10,
+                             check=True)
+        return bool(out.stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def save_checkpoint(
+    path: str | Path,
+    model: LWSISModel,
+    cfg: Seg2DConfig,
+    extra: dict[str, Any] | None = None,
+    optimizer: torch.optim.Optimizer | None = None,
+    iteration: int | None = None,
+) -> None:
     """Write atomically (temporary file, then rename) so a crash never leaves a torn checkpoint."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"state_dict": model.state_dict(), "config": config_to_dict(cfg), "git_commit": git_commit(),
-               "extra": dict(extra or {})}
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
+    payload: dict[str, Any] = {"state_dict": model.state_dict(), "config": config_to_dict(cfg),
+                               "git_commit": git_commit(), "git_dirty": git_dirty(), "extra": dict(extra or {})}
+    if optimizer is not None:
+        payload["optimizer"] = optimizer.state_dict()
+    if iteration is not None:
+        payload["iteration"] = int(iteration)
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+
+
+def load_payload(path: str | Path, device: str | torch.device = "cpu") -> dict[str, Any]:
+    return torch.load(path, map_location=device, weights_only=True)
 
 
 def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tuple[LWSISModel, Seg2DConfig]:
-    payload = torch.load(path, map_location=device, weights_only=True)
+    """The model (eval mode, on ``device``) and the resolved config it was trained with."""
+    payload = load_payload(path, device)
     cfg_dict = dict(payload["config"])
     # The weights come from the checkpoint: do not re-read a torchvision file that may not exist here.
     cfg_dict["backbone"] = {**cfg_dict.get("backbone", {}), "pretrained": None}

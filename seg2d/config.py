@@ -11,17 +11,21 @@ from dataclasses import dataclass, field
 
 from scenes.config import ConfigError, require
 
+from .train_config import DataConfig, TrainConfig
+
 __all__ = [
     "VARIANTS",
     "BackboneConfig",
     "BoxInstConfig",
     "CondInstConfig",
     "ConfigError",
+    "DataConfig",
     "FCOSConfig",
     "FPNConfig",
     "GCRConfig",
     "PLAConfig",
     "Seg2DConfig",
+    "TrainConfig",
 ]
 
 # The ablation of LWSIS Table 4, in its order.
@@ -229,6 +233,9 @@ class Seg2DConfig:
     boxinst: BoxInstConfig = field(default_factory=BoxInstConfig)
     pla: PLAConfig = field(default_factory=PLAConfig)
     gcr: GCRConfig = field(default_factory=GCRConfig)
+    # How to train and which weak labels to build (seg2d.train_config); inference ignores both.
+    train: TrainConfig = field(default_factory=TrainConfig)
+    data: DataConfig = field(default_factory=DataConfig)
 
     def __post_init__(self) -> None:
         _require(self.variant in VARIANTS, "variant", f"must be one of {', '.join(VARIANTS)}; got {self.variant!r}")

@@ -5,24 +5,15 @@ import math
 from dataclasses import dataclass
 
 import torch
-import torch.distributed as dist
 import torch.nn.functional as F
 from torch import nn
 
+from .distributed import reduce_mean as _reduce_mean
 from .fcos_losses import giou_loss, sigmoid_focal_loss
 from .fcos_targets import FCOSTargets, assign_targets, centerness_targets, level_size_ranges, make_locations
 from .layers import Scale, make_norm
 
 __all__ = ["FCOSHead", "FCOSOutputs"]
-
-
-def _reduce_mean(value: torch.Tensor) -> torch.Tensor:
-    """Mean over DDP workers (identity when not distributed): keeps loss normalisers equal across ranks."""
-    if dist.is_available() and dist.is_initialized():
-        value = value.clone()
-        dist.all_reduce(value)
-        value = value / dist.get_world_size()
-    return value
 
 
 @dataclass

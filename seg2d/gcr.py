@@ -90,14 +90,17 @@ def gcr_edges(
         return edges * pair_ok
 
 
-def gcr_loss(node_logits: torch.Tensor, edges: torch.Tensor) -> torch.Tensor:
+def gcr_loss(
+    node_logits: torch.Tensor, edges: torch.Tensor, normaliser: torch.Tensor | float | None = None
+) -> torch.Tensor:
     """L_g of P graphs: node_logits [P, G] (mask logits at the nodes), edges [P, G, G] -> scalar.
 
     log(p_i p_j + (1 - p_i)(1 - p_j)) is evaluated as logaddexp of the both-foreground and
-    both-background log-probabilities, with i and j taken from the two different axes.
+    both-background log-probabilities, with i and j taken from the two different axes. ``normaliser``
+    replaces the number of edges (DDP: the mean count over workers).
     """
     log_fg = F.logsigmoid(node_logits)  # [P, G]
     log_bg = F.logsigmoid(-node_logits)
     log_same = torch.logaddexp(log_fg[:, :, None] + log_fg[:, None, :], log_bg[:, :, None] + log_bg[:, None, :])
-    n_edges = (edges > 0).sum().clamp(min=1)
+    n_edges = (edges > 0).sum().clamp(min=1) if normaliser is None else normaliser
     return -(edges * log_same).sum() / n_edges

@@ -43,6 +43,8 @@ class Instances:
 
 def _to_image_frame(maps: torch.Tensor, stride: int, model_hw: tuple[int, int], out_hw: tuple[int, int]) -> torch.Tensor:
     """[N, Hm, Wm] stride-4 maps over the padded batch -> [N, H, W] over the original image."""
+    if maps.shape[0] == 0:  # no detections: interpolation refuses empty channel dimensions
+        return maps.new_zeros((0, *out_hw))
     up = aligned_bilinear(maps[None], stride)[0, :, : model_hw[0], : model_hw[1]]
     if tuple(model_hw) != tuple(out_hw):
         up = F.interpolate(up[None], size=out_hw, mode="bilinear", align_corners=False)[0]

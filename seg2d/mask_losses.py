@@ -7,11 +7,14 @@ projection and colour pairwise terms) and, per variant, by the LiDAR points (PLA
 """
 from __future__ import annotations
 
+from typing import Sequence
+
 import torch
 from torch import nn
 
-from .boxinst_losses import box_bitmasks, color_similarity, pairwise_loss, projection_loss
+from .boxinst_losses import box_bitmasks, color_similarity, pairwise_loss_map, pairwise_weights, projection_loss
 from .config import BoxInstConfig, GCRConfig, PLAConfig
+from .distributed import reduce_mean
 from .dynamic_mask_head import DynamicMaskHead
 from .fcos import FCOSOutputs
 from .fcos_targets import FCOSTargets
@@ -83,7 +86,7 @@ class WeakMaskLoss(nn.Module):
         image_sizes: list[tuple[int, int]],
         targets: list[ImageTargets],
         iteration: int,
-        generator: torch.Generator | None = None,
+        generator: torch.Generator | Sequence[torch.Generator] | None = None,
     ) -> dict[str, torch.Tensor]:
         """Mask losses of one batch.
 
@@ -91,17 +94,20 @@ class WeakMaskLoss(nn.Module):
             mask_feats: [B, 8, H/8, W/8] mask-branch output.
             guide_feats: [B, C, H/8, W/8] detached P3, for GCR's S_img and label propagation.
             images: [B, 3, H, W] raw RGB in [0, 255] (padded), for the colour affinity.
+            generator: randomness of the point draw: one generator, or one per image (what makes a DDP
+                run draw exactly what a single process with the same global batch draws).
+
+        Every normaliser (proposals, pairwise edges, labelled points, GCR edges) is averaged over DDP
+        workers in one collective that every rank reaches, proposals or not.
         """
         im_inds, loc_inds = select_proposals(fcos_out, fcos_targets, self.max_proposals)
         params = fcos_out.params[im_inds, loc_inds]  # [P, num_params]
         logits = mask_head(mask_feats, im_inds, fcos_out.locations[loc_inds], fcos_out.loc_levels[loc_inds], params)
-        losses: dict[str, torch.Tensor] = {}
         if len(im_inds) == 0:
+            reduce_mean(torch.zeros(4, device=mask_feats.device))
             # No positives: exact zeros that still touch every mask parameter, as DDP requires.
             zero = mask_feats.sum() * 0.0 + fcos_out.params.sum() * 0.0
-            for name in self._loss_names():
-                losses[name] = zero
-            return losses
+            return {name: zero for name in self._loss_names()}
         hm, wm = logits.shape[-2:]
         logits = logits[:, 0]  # [P, Hm, Wm]
         # Per image ground truth at mask resolution, then gathered per proposal through a global GT index.
@@ -116,56 +122,63 @@ class WeakMaskLoss(nn.Module):
             color_similarity(images[b], valid[b], self.mask_stride, cfg.pairwise_size, cfg.pairwise_dilation)
             for b in range(images.shape[0])
         ])  # [B, 8, Hm, Wm]
-        losses["loss_prj"] = cfg.projection_weight * projection_loss(logits.sigmoid(), bitmasks)
-        losses["loss_pairwise"] = cfg.pairwise_weight * warmup_factor(iteration, cfg.warmup_iters) * pairwise_loss(
-            logits, sims[im_inds], bitmasks, cfg.color_thresh, cfg.pairwise_size, cfg.pairwise_dilation
+        pw_weights = pairwise_weights(sims[im_inds], bitmasks, cfg.color_thresh)  # [P, 8, Hm, Wm]
+        point_t = self._point_targets(guide_feats, targets, image_sizes, gt_glob, generator) if self.pla else None
+        gcr_t = self._gcr_targets(guide_feats, targets, gt_glob) if self.gcr else None
+        zero_count = logits.new_zeros(())
+        counts = torch.stack((
+            logits.new_tensor(float(len(im_inds))), pw_weights.sum(),
+            (point_t[1] >= 0).sum().to(logits.dtype) if point_t is not None else zero_count,
+            (gcr_t[0] > 0).sum().to(logits.dtype) if gcr_t is not None else zero_count,
+        ))
+        # A normaliser can only be 0 where its loss sums nothing, so any positive floor is exact.
+        n_prop, n_pair, n_point, n_edge = reduce_mean(counts).clamp(min=1e-6).unbind()
+        losses: dict[str, torch.Tensor] = {}
+        losses["loss_prj"] = cfg.projection_weight * projection_loss(logits.sigmoid(), bitmasks, n_prop)
+        losses["loss_pairwise"] = cfg.pairwise_weight * warmup_factor(iteration, cfg.warmup_iters) * (
+            (pairwise_loss_map(logits, cfg.pairwise_size, cfg.pairwise_dilation) * pw_weights).sum() / n_pair
         )
-        if self.pla is not None:
-            losses["loss_point"] = self._point_loss(logits, guide_feats, targets, image_sizes, gt_glob, iteration,
-                                                    generator)
-        if self.gcr is not None:
-            losses["loss_gcr"] = self._gcr_loss(logits, guide_feats, targets, gt_glob, iteration)
+        if point_t is not None:
+            pl = sample_point_logits(logits[:, None], point_t[0], self.mask_stride)
+            losses["loss_point"] = (self.pla.loss_weight * warmup_factor(iteration, self.pla.warmup_iters)
+                                    * point_loss(pl, point_t[1], n_point))
+        if gcr_t is not None:
+            node_logits = sample_point_logits(logits[:, None], gcr_t[1], self.mask_stride)
+            losses["loss_gcr"] = (self.gcr.loss_weight * warmup_factor(iteration, self.gcr.warmup_iters)
+                                  * gcr_loss(node_logits, gcr_t[0], n_edge))
         return losses
 
     def _loss_names(self) -> list[str]:
         names = ["loss_prj", "loss_pairwise"]
         return names + (["loss_point"] if self.pla is not None else []) + (["loss_gcr"] if self.gcr is not None else [])
 
-    def _point_loss(
+    def _point_targets(
         self,
-        logits: torch.Tensor,
         guide_feats: torch.Tensor,
         targets: list[ImageTargets],
         image_sizes: list[tuple[int, int]],
         gt_glob: torch.Tensor,
-        iteration: int,
-        generator: torch.Generator | None,
-    ) -> torch.Tensor:
-        """PLA point loss of the proposals ([P, Hm, Wm] logits), each through its GT's points."""
+        generator: torch.Generator | Sequence[torch.Generator] | None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """PLA points of each proposal ([P, S', 2] coords, [P, S'] labels), drawn and propagated per GT."""
         cfg = self.pla
         coords, labels = [], []
         for b, t in enumerate(targets):
             if t.point_coords is None or t.point_labels is None:
                 raise ValueError("variant uses PLA but ImageTargets.point_coords / point_labels are missing")
-            c, lab = subsample_points(t.point_coords, t.point_labels.to(torch.float32), cfg.train_points, generator)
+            gen = generator[b] if isinstance(generator, (list, tuple)) else generator
+            c, lab = subsample_points(t.point_coords, t.point_labels.to(torch.float32), cfg.train_points, gen)
             if cfg.propagate:
                 c, lab = propagate_labels(guide_feats[b], self.feat_stride, c, lab, t.boxes, image_sizes[b],
                                           float(self.mask_stride), cfg.propagation_radius, cfg.propagation_tau)
             coords.append(c)
             labels.append(lab)
-        coords_p, labels_p = torch.cat(coords)[gt_glob], torch.cat(labels)[gt_glob]  # [P, S', 2], [P, S']
-        pl = sample_point_logits(logits[:, None], coords_p, self.mask_stride)
-        return cfg.loss_weight * warmup_factor(iteration, cfg.warmup_iters) * point_loss(pl, labels_p)
+        return torch.cat(coords)[gt_glob], torch.cat(labels)[gt_glob]
 
-    def _gcr_loss(
-        self,
-        logits: torch.Tensor,
-        guide_feats: torch.Tensor,
-        targets: list[ImageTargets],
-        gt_glob: torch.Tensor,
-        iteration: int,
-    ) -> torch.Tensor:
-        """GCR loss of the proposals: edges from each GT's nodes (no gradient), nodes read off each mask."""
+    def _gcr_targets(
+        self, guide_feats: torch.Tensor, targets: list[ImageTargets], gt_glob: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """GCR edges [P, G, G] (no gradient) and node coordinates [P, G, 2] of each proposal's GT."""
         cfg = self.gcr
         edges, coords = [], []
         for b, t in enumerate(targets):
@@ -174,6 +187,4 @@ class WeakMaskLoss(nn.Module):
             edges.append(gcr_edges(guide_feats[b], self.feat_stride, t.gcr_coords, t.gcr_xyz, t.gcr_valid.bool(),
                                    cfg, self.gcr_use_img, self.gcr_use_geo))
             coords.append(t.gcr_coords)
-        e_p, c_p = torch.cat(edges)[gt_glob], torch.cat(coords)[gt_glob]  # [P, G, G], [P, G, 2]
-        node_logits = sample_point_logits(logits[:, None], c_p, self.mask_stride)
-        return cfg.loss_weight * warmup_factor(iteration, cfg.warmup_iters) * gcr_loss(node_logits, e_p)
+        return torch.cat(edges)[gt_glob], torch.cat(coords)[gt_glob]

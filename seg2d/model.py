@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Sequence
 
 import torch
 from torch import nn
@@ -81,7 +82,7 @@ class LWSISModel(nn.Module):
         image_sizes: list[tuple[int, int]],
         targets: list[ImageTargets],
         iteration: int = 0,
-        generator: torch.Generator | None = None,
+        generator: torch.Generator | Sequence[torch.Generator] | None = None,
     ) -> dict[str, torch.Tensor]:
         """Training losses.
 
@@ -90,7 +91,7 @@ class LWSISModel(nn.Module):
             image_sizes: the unpadded (H, W) of each image.
             targets: one :class:`ImageTargets` per image, in the same pixel frame.
             iteration: the training step, for the loss warm-ups.
-            generator: randomness of the per-iteration point draw.
+            generator: randomness of the per-iteration point draw (one, or one per image).
         """
         feats, fcos_out, mask_feats = self._features(images, image_sizes)
         fcos_targets = self.fcos.targets(fcos_out, [t.boxes for t in targets], [t.labels for t in targets])

@@ -94,9 +94,16 @@ def sample_point_logits(mask_logits: torch.Tensor, coords: torch.Tensor, mask_st
     return sample_at_pixels(mask_logits, coords, mask_stride)[:, 0]
 
 
-def point_loss(point_logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
-    """Mean BCE-with-logits over the labelled (label >= 0) points; an exact, graph-connected 0 if none."""
+def point_loss(
+    point_logits: torch.Tensor, labels: torch.Tensor, normaliser: torch.Tensor | float | None = None
+) -> torch.Tensor:
+    """Mean BCE-with-logits over the labelled (label >= 0) points; an exact, graph-connected 0 if none.
+
+    ``normaliser`` replaces the number of labelled points (DDP: the mean count over workers).
+    """
     valid = labels >= 0
     if not valid.any():
         return point_logits.sum() * 0.0
-    return F.binary_cross_entropy_with_logits(point_logits[valid], labels[valid].to(point_logits.dtype))
+    bce = F.binary_cross_entropy_with_logits(point_logits[valid], labels[valid].to(point_logits.dtype),
+                                             reduction="sum")
+    return bce / (valid.sum() if normaliser is None else normaliser)

@@ -1,7 +1,7 @@
 # LWSIS Table 4 row 2: BoxInst + PLA point loss.
 variant: boxinst_pla
 num_classes: 10
-# Light defaults that train from scratch on CPU; training-schedule keys arrive in phase 2.
+# Light defaults that train from scratch on CPU (the benchmark world in <= 12 min on 2 cores: docs/BENCHMARKS.md).
 backbone: {depth: 18, width: 32, norm: gn, pretrained: null}
 fpn: {channels: 64, top_level: 5}
 fcos:
@@ -38,3 +38,28 @@ pla:
   propagate: true
   propagation_tau: 0.9
   propagation_radius: 1
+# Training schedule (seg2d.train_config.TrainConfig). The same for every variant: the ablation changes
+# only the losses. Chosen by measurement to fit the benchmark world in <= 12 min on 2 CPU cores.
+train:
+  iterations: 2000
+  batch_size: 2
+  image_scale: 0.5        # 800x450 benchmark images -> 400x225 model input
+  optimizer: adamw
+  lr: 0.001
+  weight_decay: 0.0001
+  schedule: cosine
+  warmup_iters: 100
+  grad_clip: 0.0
+  hflip_prob: 0.5
+  checkpoint_interval: 250
+  log_interval: 10
+  seed: 0
+# Weak labels (seg2d.train_config.DataConfig): 2D boxes are the projected 3D boxes with edges clipped at
+# 0.1 m depth; boxes under 4 px or without a refined LiDAR point seen by the camera are dropped.
+data:
+  cameras: [CAM_FRONT, CAM_FRONT_RIGHT, CAM_BACK_RIGHT, CAM_BACK, CAM_BACK_LEFT, CAM_FRONT_LEFT]
+  near_clip: 0.1
+  min_box_size: 4.0
+  min_box_points: 1
+  keep_empty_images: true
+  label_seed: 0

@@ -1,0 +1,64 @@
+#!/usr/bin/env python
+"""COCO mask AP of a trained segmenter on a split's ground-truth masks, or the ablation table of many runs.
+
+    scripts/eval_seg2d.py --ckpt runs/seg2d/lwsis_s0/model_final.pt --data /work/data/benchmark \
+        --version v1.0-synthetic --split synthetic_val --out runs/seg2d/lwsis_s0/eval [--device cuda]
+    scripts/eval_seg2d.py --table runs/seg2d/*_s* --out docs/seg2d_ablation
+
+The first writes OUT/metrics.json (AP, AP50, AP75, APs, APm, APl, per class; percent) and
+OUT/masks_vs_gt.png; the second writes OUT/ablation.md and OUT/ablation.json (LWSIS Table 4 layout,
+mean +- std over seeds) from the runs' metrics.json files.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from scenes.errors import DataError  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--ckpt", help="model_final.pt (or any seg2d checkpoint)")
+    ap.add_argument("--data", help="dataroot")
+    ap.add_argument("--version", default="v1.0-synthetic")
+    ap.add_argument("--split", default="synthetic_val")
+    ap.add_argument("--out", required=True, help="output folder")
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--every", type=int, default=1, help="evaluate every n-th keyframe only")
+    ap.add_argument("--vis", type=int, default=4, help="validation images in the PNG")
+    ap.add_argument("--threads", type=int, help="torch intra-op threads")
+    ap.add_argument("--table", nargs="+", metavar="RUN", help="gather these runs' metrics into the ablation table")
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    try:
+        if args.table:
+            from seg2d.ablation import markdown_table, write_table
+
+            table = write_table(args.table, args.out)
+            print(markdown_table(table), end="")
+            return 0
+        if not (args.ckpt and args.data):
+            ap.error("--ckpt and --data are required unless --table is given")
+        import torch
+
+        from seg2d.data import DataSource
+        from seg2d.evaluate import evaluate
+
+        if args.threads:
+            torch.set_num_threads(args.threads)
+        metrics = evaluate(args.ckpt, DataSource(args.data, args.version, args.split), args.out, device=args.device,
+                           every=args.every, vis_images=args.vis, progress=not args.quiet)
+    except DataError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: metrics[k] for k in ("AP", "AP50", "AP75", "APs", "APm", "APl", "per_class")}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

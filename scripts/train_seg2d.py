@@ -1,0 +1,62 @@
+#!/usr/bin/env python
+"""Train the LWSIS weak instance segmenter (one ablation variant) on a nuScenes-schema dataset.
+
+    scripts/train_seg2d.py --config configs/seg2d/lwsis.yaml --data /work/data/benchmark \
+        --version v1.0-synthetic --split synthetic_train --out runs/seg2d/lwsis_s0 [--seed 0] [--resume] \
+        [--device cuda] [--set train.iterations=500] [--threads 2]
+
+DDP: torchrun --nproc_per_node 2 scripts/train_seg2d.py ... (gloo on CPU, NCCL with --device cuda).
+Writes OUT/checkpoint_last.pt (resumable), OUT/log.jsonl, OUT/model_final.pt, OUT/train_summary.json.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from scenes.config import ConfigError  # noqa: E402
+from scenes.errors import DataError  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", required=True, help="configs/seg2d/<variant>.yaml")
+    ap.add_argument("--data", required=True, help="dataroot (holds VERSION/*.json, samples/, sweeps/)")
+    ap.add_argument("--version", default="v1.0-synthetic")
+    ap.add_argument("--split", default="synthetic_train", help="training split; never the validation split")
+    ap.add_argument("--out", help="run folder (default runs/seg2d/<variant>_s<seed>)")
+    ap.add_argument("--seed", type=int, help="overrides train.seed")
+    ap.add_argument("--resume", action="store_true", help="continue OUT/checkpoint_last.pt")
+    ap.add_argument("--device", default="cpu", help="cpu or cuda")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
+    ap.add_argument("--cache", help="prepared-image cache folder (default $LIDARPAINT_CACHE/seg2d)")
+    ap.add_argument("--threads", type=int, help="torch intra-op threads")
+    ap.add_argument("--max-steps", type=int, help="stop after this many iterations (resume later)")
+    ap.add_argument("--quiet", action="store_true", help="no progress bar")
+    args = ap.parse_args(argv)
+
+    import torch
+
+    from seg2d.config_io import load_config
+    from seg2d.data import DataSource
+    from seg2d.train import train
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    overrides = [*args.set, *([f"train.seed={args.seed}"] if args.seed is not None else [])]
+    try:
+        cfg = load_config(args.config, overrides)
+        out = Path(args.out or f"runs/seg2d/{cfg.variant}_s{cfg.train.seed}")
+        path = train(cfg, DataSource(args.data, args.version, args.split), out, resume=args.resume,
+                     device=args.device, cache_dir=args.cache, progress=not args.quiet, max_steps=args.max_steps)
+    except (ConfigError, DataError, FileExistsError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,98 @@
+"""COCO mask AP with pycocotools: ground truth and predictions as RLE, overall and per class.
+
+Ground truth uses the masks file's conventions (``scenes.masks``): category id = detection class id + 1.
+AP values are reported in percent, like the papers' tables.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+from dataclasses import dataclass, field
+
+import numpy as np
+from pycocotools import mask as mask_utils
+from pycocotools.coco import COCO
+from pycocotools.cocoeval import COCOeval
+
+from scenes.classes import DETECTION_CLASSES
+
+__all__ = ["CocoAccumulator", "METRICS", "encode_masks"]
+
+METRICS = ("AP", "AP50", "AP75", "APs", "APm", "APl")
+
+
+def encode_masks(masks: np.ndarray) -> list[dict]:
+    """[N, H, W] bool -> N COCO RLEs (``counts`` as str, JSON-safe)."""
+    if len(masks) == 0:
+        return []
+    rles = mask_utils.encode(np.asfortranarray(np.moveaxis(masks.astype(np.uint8), 0, -1)))
+    for r in rles:
+        r["counts"] = r["counts"].decode("ascii")
+    return rles
+
+
+def _bytes_rle(rle: dict) -> dict:
+    counts = rle["counts"]
+    return {"size": list(rle["size"]), "counts": counts.encode("ascii") if isinstance(counts, str) else counts}
+
+
+@dataclass
+class CocoAccumulator:
+    """Collects images, ground-truth masks and predicted masks, then runs COCOeval (iouType "segm")."""
+
+    images: list[dict] = field(default_factory=list)
+    gts: list[dict] = field(default_factory=list)
+    dets: list[dict] = field(default_factory=list)
+
+    def add_image(self, width: int, height: int, **info) -> int:
+        image_id = len(self.images) + 1
+        self.images.append({"id": image_id, "width": int(width), "height": int(height), **info})
+        return image_id
+
+    def add_gt(self, image_id: int, rle: dict, label: int) -> None:
+        r = _bytes_rle(rle)
+        area = float(mask_utils.area(r))
+        if area <= 0:
+            return
+        self.gts.append({"id": len(self.gts) + 1, "image_id": image_id, "category_id": int(label) + 1,
+                         "segmentation": r, "area": area, "bbox": [float(v) for v in mask_utils.toBbox(r)],
+                         "iscrowd": 0})
+
+    def add_predictions(self, image_id: int, rles: list[dict], labels, scores) -> None:
+        for rle, label, score in zip(rles, labels, scores):
+            self.dets.append({"image_id": image_id, "category_id": int(label) + 1, "segmentation": _bytes_rle(rle),
+                              "score": float(score)})
+
+    def evaluate(self) -> dict:
+        """{"AP", "AP50", ..., "per_class": {name: AP or None}, "num_images", "num_gt", "num_dets"}.
+
+        A class without ground truth has AP None and does not enter the mean (COCO's rule). With no
+        prediction at all every AP is 0.
+        """
+        cats = [{"id": i + 1, "name": n} for i, n in enumerate(DETECTION_CLASSES)]
+        gt = COCO()
+        gt.dataset = {"images": self.images, "annotations": self.gts, "categories": cats}
+        with contextlib.redirect_stdout(io.StringIO()):
+            gt.createIndex()
+        present = sorted({a["category_id"] for a in self.gts})
+        out: dict = {"num_images": len(self.images), "num_gt": len(self.gts), "num_dets": len(self.dets)}
+        if not self.dets or not self.gts:
+            out.update({m: 0.0 for m in METRICS})
+            out["per_class"] = {n: (0.0 if i + 1 in present else None) for i, n in enumerate(DETECTION_CLASSES)}
+            return out
+        with contextlib.redirect_stdout(io.StringIO()):
+            dt = gt.loadRes(self.dets)
+            ev = COCOeval(gt, dt, iouType="segm")
+            ev.evaluate()
+            ev.accumulate()
+            ev.summarize()
+        # stats: -1 where an area range has no ground truth; keep that visible as None.
+        out.update({m: (None if v < 0 else round(100.0 * float(v), 3)) for m, v in zip(METRICS, ev.stats[:6])})
+        precision = ev.eval["precision"]  # [T, R, K, A, M]: IoU thresholds, recalls, classes, areas, max dets
+        per_class = {}
+        for k, cat_id in enumerate(ev.params.catIds):
+            p = precision[:, :, k, 0, -1]
+            p = p[p > -1]
+            per_class[DETECTION_CLASSES[cat_id - 1]] = round(100.0 * float(p.mean()), 3) if p.size else None
+        out["per_class"] = per_class
+        return out

@@ -1,0 +1,173 @@
+"""Training of the LWSIS segmenter: one process, or torchrun DDP (gloo on CPU, NCCL on CUDA).
+
+``train(cfg, data, out)`` writes into ``out``:
+
+- ``checkpoint_last.pt`` every ``train.checkpoint_interval`` iterations (model + optimizer + iteration,
+  atomic), which ``resume=True`` continues from to the same result as an uninterrupted run;
+- ``log.jsonl``: one line of scalars (losses, learning rate, speed) every ``train.log_interval`` iterations;
+- ``model_final.pt``: the trained model (what evaluation and painting load) and ``train_summary.json``.
+
+Never reads ground-truth masks: the images come from :class:`seg2d.dataset.PreparedImages`.
+"""
+from __future__ import annotations
+
+import json
+import math
+import platform
+import os
+import time
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from scenes.config import to_dict
+from scenes.fileio import atomic_write_bytes, atomic_write_json
+
+from . import distributed
+from .checkpoint import load_payload, save_checkpoint
+from .config import Seg2DConfig
+from .data import DataSource, collate
+from .dataset import PreparedImages
+from .model import build_model
+from .schedule import batch_plan, build_optimizer, lr_at, set_lr
+
+__all__ = ["CHECKPOINT", "FINAL", "train"]
+
+CHECKPOINT = "checkpoint_last.pt"
+FINAL = "model_final.pt"
+
+
+def _device(device: str, info: distributed.DistInfo) -> torch.device:
+    if device == "cuda":
+        if not torch.cuda.is_available():
+            raise RuntimeError("--device cuda: torch sees no CUDA device (is this the CPU build of torch?)")
+        return torch.device("cuda", info.local_rank)
+    return torch.device(device)
+
+
+def _rewrite_log(path: Path, upto: int) -> None:
+    """Keep the log lines of iterations <= upto (a resumed run rewrites what came after its checkpoint)."""
+    if not path.is_file():
+        return
+    lines = [ln for ln in path.read_text().splitlines() if ln.strip() and json.loads(ln)["iteration"] <= upto]
+    atomic_write_bytes(path, "".join(ln + "\n" for ln in lines).encode())
+
+
+def _check_same_config(saved: dict, cfg: Seg2DConfig, path: Path) -> None:
+    if saved != to_dict(cfg):
+        diff = sorted(k for k in set(saved) | set(to_dict(cfg)) if saved.get(k) != to_dict(cfg).get(k))
+        raise ValueError(f"{path}: --resume with a different config (sections {diff} differ); use a new --out")
+
+
+def train(
+    cfg: Seg2DConfig,
+    data: DataSource,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    device: str = "cpu",
+    cache_dir: str | Path | None = None,
+    progress: bool = True,
+    max_steps: int | None = None,
+) -> Path:
+    """Train ``cfg`` on ``data`` into folder ``out``; returns the path of ``model_final.pt``.
+
+    Args:
+        resume: continue from ``out/checkpoint_last.pt`` when present (same config required).
+        device: "cpu" or "cuda" (under torchrun each rank takes its LOCAL_RANK GPU).
+        cache_dir: where prepared training images are cached (default ``$LIDARPAINT_CACHE/seg2d``).
+        max_steps: stop after this many iterations of this call, right after writing a checkpoint (for
+            wall-time-limited job slots; rerun with ``resume=True``). Returns the checkpoint path then.
+    """
+    out = Path(out)
+    info = distributed.setup(device)
+    try:
+        return _train(cfg, data, out, info, resume, _device(device, info), cache_dir, progress, max_steps)
+    finally:
+        distributed.cleanup()
+
+
+def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) -> Path:
+    tc = cfg.train
+    final, ckpt, log_path = out / FINAL, out / CHECKPOINT, out / "log.jsonl"
+    if resume and final.is_file():
+        return final
+    if not resume and ckpt.is_file():
+        raise FileExistsError(f"{ckpt} exists: pass --resume to continue it, or use a new --out")
+    out.mkdir(parents=True, exist_ok=True)
+    images = PreparedImages(data, cfg, cache_dir, progress=progress, dist_info=info)
+    torch.manual_seed(tc.seed)
+    model = build_model(cfg).to(dev)
+    optimizer = build_optimizer(model, tc)
+    start = 0
+    if resume and ckpt.is_file():
+        payload = load_payload(ckpt, dev)
+        _check_same_config(payload["config"], cfg, ckpt)
+        model.load_state_dict(payload["state_dict"])
+        optimizer.load_state_dict(payload["optimizer"])
+        start = int(payload["iteration"])
+    if info.is_main:
+        atomic_write_json(out / "config.json", to_dict(cfg), indent=1)
+        _rewrite_log(log_path, start)
+    distributed.barrier()
+    net = model
+    if info.world_size > 1:
+        net = torch.nn.parallel.DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None)
+    model.train()
+    stop = tc.iterations if max_steps is None else min(tc.iterations, start + max_steps)
+    bar = tqdm(total=tc.iterations, initial=start, desc=f"seg2d {cfg.variant}", dynamic_ncols=True,
+               disable=not (progress and info.is_main))
+    t_start, t_last, last_it = time.perf_counter(), time.perf_counter(), start
+    log = open(log_path, "a") if info.is_main else None
+    try:
+        for it in range(start, stop):
+            lr = lr_at(tc, it)
+            set_lr(optimizer, lr)
+            plan = batch_plan(tc.seed, it, len(images), tc.batch_size, tc.hflip_prob, info.rank, info.world_size)
+            batch, sizes, targets = collate([images[i] for i in plan.indices], plan.flips)
+            losses = net(batch.to(dev), sizes, [t.to(dev) for t in targets], iteration=it, generator=plan.generators)
+            total = sum(losses.values())
+            optimizer.zero_grad(set_to_none=True)
+            total.backward()
+            if tc.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
+            optimizer.step()
+            done = it + 1
+            if done % tc.log_interval == 0 or done == stop:
+                scalars = {k: v.detach() for k, v in losses.items()}
+                scalars["loss"] = total.detach()
+                names = sorted(scalars)
+                values = distributed.reduce_mean(torch.stack([scalars[k] for k in names]).float().cpu())
+                now = time.perf_counter()
+                row = {"iteration": done, "lr": lr, **{k: float(v) for k, v in zip(names, values)},
+                       "images_per_s": (done - last_it) * tc.batch_size / max(now - t_last, 1e-9)}
+                t_last, last_it = now, done
+                if not math.isfinite(row["loss"]):
+                    raise FloatingPointError(f"non-finite loss at iteration {done}: {row}")
+                if log is not None:
+                    log.write(json.dumps(row) + "\n")
+                    log.flush()
+                bar.set_postfix(loss=f"{row['loss']:.3f}", lr=f"{lr:.2e}")
+            bar.update(1)
+            if done % tc.checkpoint_interval == 0 or done == stop:
+                if info.is_main:
+                    save_checkpoint(ckpt, model, cfg, {"variant": cfg.variant}, optimizer, done)
+                distributed.barrier()
+    finally:
+        bar.close()
+        if log is not None:
+            log.close()
+    wall = time.perf_counter() - t_start
+    if stop < tc.iterations:
+        return ckpt
+    if info.is_main:
+        save_checkpoint(final, model, cfg, {"variant": cfg.variant}, iteration=tc.iterations)
+        atomic_write_json(out / "train_summary.json", {
+            "variant": cfg.variant, "seed": tc.seed, "iterations": tc.iterations, "resumed_from": start,
+            "wall_s_this_call": round(wall, 1), "images_per_s": round((stop - start) * tc.batch_size / max(wall, 1e-9), 3),
+            "train_images": len(images), "train_boxes": images.num_boxes, "world_size": info.world_size,
+            "device": str(dev), "torch_threads": torch.get_num_threads(), "host": platform.node(),
+            "cpu_count": os.cpu_count(), "data": to_dict(data)}, indent=1)
+    distributed.barrier()
+    return final
