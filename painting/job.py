@@ -161,7 +161,7 @@ def _open_journal(root: Path, shard: tuple[int, int]):
     return path, open(path, "a")
 
 
-def _start(job: PaintJob, root: Path, header: dict[str, Any], mine: list[str]) -> dict[str, dict[str, Any]]:
+def _start(root: Path, header: dict[str, Any], mine: list[str]) -> dict[str, dict[str, Any]]:
     """Under the lock: adopt or create the manifest for this configuration; returns finished samples."""
     with store_lock(root):
         manifest = dict(header)
@@ -205,7 +205,7 @@ def run_job(job: PaintJob) -> JobReport:
                          source.describe(), job.paint.to_dict(), dataset.tokens)
     chash = header["config_hash"]
     mine = _shard_tokens(dataset.tokens, job.shard)
-    done = _start(job, root, header, mine)
+    done = _start(root, header, mine)
     todo = [t for t in mine if t not in done]
     journal_path, journal = _open_journal(root, job.shard)
     report = JobReport(len(dataset.tokens), len(mine), len(mine) - len(todo), 0, 0.0, chash, root / MANIFEST)

@@ -198,12 +198,18 @@ def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, 
             k = cnt[il]
             s = zero
             neg = False
-            for c in range(NS):
-                j = base + c * sc
-                val = to_f32(m16[j]) if half else m32[j]
-                neg |= val < zero
-                rows[il, k, c] = val
-                s += val
+            if half:                # two copies of the loop: no dtype test per channel
+                for c in range(NS):
+                    val = to_f32(m16[base + c * sc])
+                    neg |= val < zero
+                    rows[il, k, c] = val
+                    s += val
+            else:
+                for c in range(NS):
+                    val = m32[base + c * sc]
+                    neg |= val < zero
+                    rows[il, k, c] = val
+                    s += val
             if neg or not (s > zero and s <= BIG):   # NaN/inf make s fail too
                 bad[v] = 1
                 continue

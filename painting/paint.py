@@ -148,8 +148,18 @@ def _zbuffers(pts: np.ndarray, cams: _KernelCameras, views: Sequence[CameraView]
     return zbuf, zoff, zgw, cell
 
 
+def _check_out(out: np.ndarray | None, n: int) -> np.ndarray:
+    if out is None:
+        return np.empty((n, PAINTED_DIMS), np.float32)
+    if out.shape != (n, PAINTED_DIMS) or out.dtype != np.float32 or not out.flags.c_contiguous:
+        raise DataError(None, "out", f"expected a C-contiguous float32 [{n}, {PAINTED_DIMS}] buffer, got "
+                                     f"{out.dtype} {out.shape}")
+    return out
+
+
 def paint_detailed(points: np.ndarray, views: Sequence[CameraView], policy: str = DEFAULT_POLICY,
-                   occlusion: OcclusionConfig | bool | None = None, min_depth: float = 1.0) -> PaintResult:
+                   occlusion: OcclusionConfig | bool | None = None, min_depth: float = 1.0,
+                   out: np.ndarray | None = None) -> PaintResult:
     """``paint`` plus which camera painted (or refused) each point."""
     if policy not in POLICIES:
         raise DataError(None, "policy", f"unknown policy {policy!r}; choose one of {list(POLICIES)}")
@@ -162,7 +172,7 @@ def paint_detailed(points: np.ndarray, views: Sequence[CameraView], policy: str 
     md = np.float32(min_depth)
     cams = _KernelCameras.pack(views, min_depth)
     zbuf, zoff, zgw, cell = _zbuffers(pts, cams, views, occ, md)
-    out = np.empty((n, PAINTED_DIMS), np.float32)
+    out = _check_out(out, n)
     seen = np.empty(n, np.uint32)
     occluded = np.empty(n, np.uint32)
     bad = np.zeros(max(nv, 1), np.uint8)
@@ -178,10 +188,12 @@ def paint_detailed(points: np.ndarray, views: Sequence[CameraView], policy: str 
 
 
 def paint(points: np.ndarray, views: Sequence[CameraView], policy: str = DEFAULT_POLICY,
-          occlusion: OcclusionConfig | bool | None = None, min_depth: float = 1.0) -> np.ndarray:
+          occlusion: OcclusionConfig | bool | None = None, min_depth: float = 1.0,
+          out: np.ndarray | None = None) -> np.ndarray:
     """Painted points float32 [N, 16] (module docstring). ``occlusion``: an ``OcclusionConfig``, True for
-    the default filter, or None/False for none."""
-    return paint_detailed(points, views, policy, occlusion, min_depth).painted
+    the default filter, or None/False for none. ``out``: an optional float32 [N, 16] buffer to fill (a
+    reused buffer saves the page faults of a fresh 22 MB array on a 10-sweep cloud)."""
+    return paint_detailed(points, views, policy, occlusion, min_depth, out).painted
 
 
 def paint_with_config(points: np.ndarray, views: Sequence[CameraView], config: PaintConfig) -> PaintResult:

@@ -140,12 +140,15 @@ def _compare(points, views, occ, runs: int, threads: int) -> dict:
     from painting.paint import paint, set_threads
     t_ref, ref = _time(lambda: reference_paint(points, views, occlusion=occ), max(1, runs // 3))
     t_ours, ours = _time(lambda: paint(points, views, occlusion=occ), runs)
+    buf = np.empty_like(ours)
+    t_reuse, _ = _time(lambda: paint(points, views, occlusion=occ, out=buf), runs)
     set_threads(1)
     t_one, _ = _time(lambda: paint(points, views, occlusion=occ), runs)
     set_threads(threads)
     pc = len(points) * len(views)
     return {"occlusion": occ is not None, "points": len(points), "cameras": len(views),
-            "ours_ms": round(t_ours * 1e3, 2), "ours_1thread_ms": round(t_one * 1e3, 2),
+            "ours_ms": round(t_ours * 1e3, 2), "ours_reused_out_ms": round(t_reuse * 1e3, 2),
+            "ours_1thread_ms": round(t_one * 1e3, 2),
             "reference_ms": round(t_ref * 1e3, 1), "speedup": round(t_ref / t_ours, 1),
             "ours_Mpc_per_s": round(pc / t_ours / 1e6, 1), "reference_Mpc_per_s": round(pc / t_ref / 1e6, 1),
             "identical": bool(np.array_equal(ref.view(np.uint32), ours.view(np.uint32))),
