@@ -9,7 +9,8 @@
    Prints CPU seconds per keyframe of each (robust to a busy machine) and the ratio.
 2. Throughput: generate ``--scenes`` whole scenes of the config (``--full``: all of them) into a fresh
    folder with ``--workers`` processes; prints keyframes/min over the wall time.
-The load average is printed before and after: other jobs on the machine slow every number down.
+The load average is printed before and after: other jobs on the machine slow every wall-clock number
+down, so the workers' CPU seconds per keyframe (and the rate two idle cores would give) are printed too.
 """
 from __future__ import annotations
 
@@ -85,12 +86,16 @@ def main(argv=None) -> int:
     summary = generate_dataset(cfg, 0, out, workers=args.workers, progress=True)
     wall = time.perf_counter() - t0
     kf = sum(len(s["keyframe_points"]) for s in summary["generated"])
+    cpu_per_kf = sum(s["cpu_seconds"] for s in summary["generated"]) / kf
+    report.update({"cpu_s_per_keyframe": round(cpu_per_kf, 3),
+                   "keyframes_per_min_if_2_idle_cores": round(2 * 60 / cpu_per_kf, 1)})
     report.update({"scenes": n, "keyframes": kf, "workers": args.workers, "wall_s": round(wall, 1),
                    "keyframes_per_min": round(60 * kf / wall, 1), "load_after": os.getloadavg(),
                    "mean_points_per_keyframe_sweep": float(np.mean([p for s in summary["generated"]
                                                                     for p in s["keyframe_returns"]]))})
     print(f"throughput: {kf} keyframes in {wall:.1f} s with {args.workers} workers -> "
-          f"{60 * kf / wall:.1f} keyframes/min", flush=True)
+          f"{60 * kf / wall:.1f} keyframes/min; {cpu_per_kf:.2f} CPU s per keyframe in the workers "
+          f"(= {2 * 60 / cpu_per_kf:.0f} keyframes/min on 2 idle cores)", flush=True)
     print(json.dumps(report))
     if not args.out:
         shutil.rmtree(out, ignore_errors=True)

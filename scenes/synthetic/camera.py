@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from scenes.rig import CameraCalib
@@ -18,6 +19,41 @@ from scenes.synthetic.config import CameraConfig
 from scenes.synthetic.layout import GroundRaster
 from scenes.synthetic.mesh import RayWorld
 from scenes.synthetic.shading import Lighting, shade
+
+
+# 255 * v ** (1 / 2.2) tabulated over u = sqrt(v), where it is smooth enough to interpolate linearly
+_GAMMA_LUT = (255.0 * np.linspace(0.0, 1.0, 1025) ** (2 / 2.2)).astype(np.float32)
+
+
+@numba.njit(cache=True)
+def _tone(radiance, vignette, gain, lut):
+    """Linear radiance [H, W, 3] -> gamma-encoded 0-255 float32, after gain and vignetting."""
+    h, w, _ = radiance.shape
+    n = len(lut) - 1
+    out = np.empty((h, w, 3), np.float32)
+    for i in range(h):
+        for j in range(w):
+            for c in range(3):
+                v = min(max(radiance[i, j, c] * gain[c] * vignette[i, j], 0.0), 1.0)
+                u = np.sqrt(v) * n
+                k = min(int(u), n - 1)
+                f = u - k
+                out[i, j, c] = lut[k] * (1 - f) + lut[k + 1] * f
+    return out
+
+
+@numba.njit(cache=True)
+def _noise(x, z, read2, shot2):
+    """Add read + shot noise (``z`` standard normal) and quantise to uint8."""
+    h, w, _ = x.shape
+    out = np.empty((h, w, 3), np.uint8)
+    for i in range(h):
+        for j in range(w):
+            for c in range(3):
+                v = x[i, j, c]
+                v = v + np.sqrt(read2 + shot2 * max(v, 0.0)) * z[i, j, c]
+                out[i, j, c] = np.uint8(min(max(np.round(v), 0.0), 255.0))
+    return out
 
 
 @dataclass
@@ -54,16 +90,15 @@ class Camera:
         return Render(self.expose(radiance.reshape(h, w, 3), rng), owner, depth)
 
     def expose(self, radiance: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Linear radiance -> 8-bit RGB through the sensor model."""
+        """Linear radiance -> 8-bit RGB: exposure and white balance, vignetting, gamma, lens blur, then
+        read + shot noise."""
         cfg = self.cfg
-        x = radiance * (1.0 + cfg.exposure_jitter * rng.uniform(-1, 1)) * self.vignette
-        x = x * (1.0 + 0.03 * rng.uniform(-1, 1, 3)).astype(np.float32)       # white balance
-        x = np.clip(x, 0, 1) ** (1 / 2.2) * 255.0
+        gain = ((1.0 + cfg.exposure_jitter * rng.uniform(-1, 1)) * (1.0 + 0.03 * rng.uniform(-1, 1, 3))).astype(np.float32)
+        x = _tone(np.ascontiguousarray(radiance, np.float32), self.vignette[..., 0], gain, _GAMMA_LUT)
         if cfg.blur_sigma > 0:
-            x = cv2.GaussianBlur(x.astype(np.float32), (0, 0), cfg.blur_sigma)
-        sigma = np.sqrt(cfg.noise_sigma ** 2 + cfg.shot_noise ** 2 * np.maximum(x, 0))
-        x = x + sigma * rng.standard_normal(x.shape, dtype=np.float32)
-        return np.clip(np.round(x), 0, 255).astype(np.uint8)
+            x = cv2.GaussianBlur(x, (0, 0), cfg.blur_sigma)
+        z = rng.standard_normal(x.shape, dtype=np.float32)
+        return _noise(x, z, np.float32(cfg.noise_sigma ** 2), np.float32(cfg.shot_noise ** 2))
 
     def encode_jpeg(self, image: np.ndarray) -> bytes:
         ok, buf = cv2.imencode(".jpg", image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, self.cfg.jpeg_quality])

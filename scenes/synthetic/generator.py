@@ -70,7 +70,7 @@ def generate_scene(cfg: WorldConfig, seed: int, index: int, dataroot: str | Path
                    debug: bool = False) -> dict:
     """Generate scene ``index``; writes its point clouds and images under ``dataroot`` and returns its part:
     ``{"name", "tables", "masks": {"images", "annotations"}, "stats"}`` (plus ``"debug"`` when asked)."""
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     rig = nuscenes_rig(cfg.camera.width, cfg.camera.height)
     world = build_world(cfg, seed, index, rig)
     w = NuScenesWriter(dataroot, version, namespace(cfg, seed))
@@ -143,6 +143,7 @@ def generate_scene(cfg: WorldConfig, seed: int, index: int, dataroot: str | Path
             debug_out.append(KeyframeDebug(sample, key_pts, key_owner, renders, cam_tokens,
                                            {tok: i for i, tok in ann_tokens.items()}))
     stats["seconds"] = time.perf_counter() - t_start
+    stats["cpu_seconds"] = time.process_time() - cpu_start
     part = {"name": world.name, "tables": w.tables, "masks": {"images": masks.images, "annotations": masks.annotations},
             "stats": stats}
     if debug:

@@ -63,9 +63,9 @@ def _work(args, debug: bool = False) -> dict:
     part = generate_scene(cfg, seed, index, out, VERSION, debug=debug)
     extra = {k: part.pop(k) for k in ("debug", "world") if k in part}
     part["digest"] = cfg.digest()
-    seconds = part["stats"].pop("seconds")  # keep the part deterministic: timings go to the caller only
+    timing = {k: part["stats"].pop(k) for k in ("seconds", "cpu_seconds")}  # keep the part deterministic
     atomic_write_json(part_path(Path(out), cfg, index), part, indent=None)
-    return {"name": part["name"], "seconds": seconds, **part["stats"], **extra}
+    return {"name": part["name"], **timing, **part["stats"], **extra}
 
 
 def sweep_leftovers(out: Path) -> int:

@@ -92,8 +92,10 @@ def populate(rng: np.random.Generator, cfg: TrafficConfig, layout: Layout, times
     _statics(pl, cfg, statics)
     lane_speed: dict = {ego_lane: None}
     for cls in ("bus", "trailer", "truck", "construction_vehicle", "car", "motorcycle"):
-        for _ in range(counts[cls]):
-            _vehicle(pl, cls, cfg, objects, lane_speed, ego_dist)
+        while counts[cls] > 0:
+            counts[cls] -= 1
+            if _vehicle(pl, cls, cfg, objects, lane_speed, ego_dist) == "towed":
+                counts["truck"] -= 1  # the tractor is one of the scene's trucks
     for _ in range(counts["bicycle"]):
         _bicycle(pl, objects)
     for _ in range(counts["pedestrian"]):
@@ -203,7 +205,8 @@ def make_tree(rng) -> ObjectModel:
     return ObjectModel("tree", -1, None, np.array([2 * crown, 2 * crown, h]), v, f, m, [], np.zeros((4, 3), np.float32))
 
 
-def _vehicle(pl: Placer, cls: str, cfg: TrafficConfig, objects, lane_speed, ego_dist) -> None:
+def _vehicle(pl: Placer, cls: str, cfg: TrafficConfig, objects, lane_speed, ego_dist) -> str | None:
+    """Place one vehicle; returns "towed" when a trailer came with its tractor truck."""
     rng, times = pl.rng, pl.times
     moving = rng.random() < (cfg.moving_vehicle_fraction if cls != "construction_vehicle" else 0.15)
     for _ in range(8):
@@ -218,7 +221,7 @@ def _vehicle(pl: Placer, cls: str, cfg: TrafficConfig, objects, lane_speed, ego_
             tr = pl.static(rd.point(s, d), yaw, m.size[2] / 2, m, 0.2)
             if tr is not None:
                 objects.append(SceneObject(m, tr, "stopped" if cls == "bus" else "parked"))
-                return
+                return None
             continue
         forward = bool(rng.random() < 0.5)
         k = int(rng.integers(rd.lanes)) if cls != "bus" else rd.lanes - 1
@@ -250,7 +253,9 @@ def _vehicle(pl: Placer, cls: str, cfg: TrafficConfig, objects, lane_speed, ego_
         objects.append(SceneObject(m, tr, mode, group))
         if tow:
             objects.append(SceneObject(t_m, t_tr, mode, group))
-        return
+            return "towed"
+        return None
+    return None
 
 
 def _bicycle(pl: Placer, objects) -> None:

@@ -26,6 +26,10 @@ class Trajectory:
     dist: np.ndarray    # [T] distance travelled (drives the walking gait)
 
     def _interp(self, t):
+        if np.ndim(t) == 0:  # the common case; np.clip on scalars is slow
+            f = (float(t) - self.times[0]) / GRID_DT
+            i = min(max(int(np.floor(f)), 0), len(self.times) - 2)
+            return i, min(max(f - i, 0.0), 1.0)
         f = (np.asarray(t, np.float64) - self.times[0]) / GRID_DT
         i = np.clip(np.floor(f).astype(np.int64), 0, len(self.times) - 2)
         a = np.clip(f - i, 0.0, 1.0)
