@@ -176,7 +176,6 @@ def rasterize_ground(roads: list[Road], crossings: list[tuple[int, float, int, f
 
 def sidewalk_mesh(roads: list[Road], ground: GroundRaster, acc, frame: int, seg: float = 2.0) -> None:
     """Raised sidewalks as strips (top, curb face, outer face, end caps), cut where another road crosses."""
-    from scenes.synthetic.mesh import MeshAccumulator  # noqa: F401  (type of acc)
     for rd in roads:
         s = np.arange(0, rd.length + 1e-6, seg)
         for right in (True, False):

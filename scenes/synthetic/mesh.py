@@ -225,9 +225,10 @@ class RayWorld:
     """The static mesh (assembled once per scene) and the dynamic one (objects posed at one timestamp).
 
     ``merged=True`` (the default) builds one raycasting scene holding both, once per timestamp;
-    ``merged=False`` casts against a static scene built once and a small dynamic one. The merged build
-    measured ~13 % less CPU per keyframe (scripts/bench_synthetic.py): one BVH traversal per ray costs
-    less than two, and rebuilding ~50k triangles takes only a few milliseconds.
+    ``merged=False`` casts against a static scene built once and a small dynamic one. On the benchmark
+    preset the two cost the same CPU per keyframe within noise (merged 1.00-1.15x faster over four
+    runs of scripts/bench_synthetic.py): rebuilding ~50k triangles takes a few milliseconds, about
+    what the second BVH traversal per ray costs.
     """
 
     def __init__(self, static: SceneMesh, dynamic: SceneMesh, nthreads: int = 1, merged: bool = True):

@@ -10,72 +10,15 @@ checked against everything placed before it over the whole time span (``Collisio
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from scenes.classes import DETECTION_CLASSES
-from scenes.synthetic.catalogue import DISTRACTORS, ObjectModel, make_distractor, make_object
+from scenes.synthetic.catalogue import make_distractor, make_object
 from scenes.synthetic.config import TrafficConfig
-from scenes.synthetic.layout import Layout, Road
-from scenes.synthetic.trajectories import (CollisionWorld, Trajectory, polyline_trajectory, road_trajectory,
-                                           static_trajectory)
-
-RELEVANT = 70.0  # m beyond the ego's path within which objects are placed
-
-
-@dataclass
-class SceneObject:
-    model: ObjectModel
-    traj: Trajectory
-    mode: str          # parked | stopped | moving | standing | walking | crossing | static
-    group: int = -1    # tractor + trailer share a group (their boxes may touch)
-
-    @property
-    def dynamic(self) -> bool:
-        return not self.traj.is_static() or bool(self.model.swings and self.mode in ("walking", "crossing"))
-
-
-@dataclass
-class StaticItem:
-    model: ObjectModel
-    xy: np.ndarray
-    yaw: float
-    z: float
-    kind: str
-
-
-class Placer:
-    """Samples positions on the relevant stretches of the roads and keeps the collision world."""
-
-    def __init__(self, rng, layout: Layout, times, ego_s: tuple[float, float]):
-        self.rng, self.layout, self.times = rng, layout, times
-        self.world = CollisionWorld(times)
-        main = layout.roads[0]
-        self.ranges = [(0, max(0.0, ego_s[0] - RELEVANT), min(main.length, ego_s[1] + RELEVANT))]
-        for ia, sa, ib, sb in layout.crossings:
-            rd = layout.roads[ib]
-            self.ranges.append((ib, max(0.0, sb - RELEVANT), min(rd.length, sb + RELEVANT)))
-        self.length = sum(b - a for _, a, b in self.ranges)
-
-    def road_s(self, pad: float = 0.0) -> tuple[Road, int, float]:
-        w = np.array([b - a for _, a, b in self.ranges])
-        k = self.rng.choice(len(w), p=w / w.sum())
-        ri, a, b = self.ranges[k]
-        return self.layout.roads[ri], ri, float(self.rng.uniform(a + pad, max(a + pad, b - pad)))
-
-    def near_crossing(self, ri: int, s: float, extra: float) -> bool:
-        for ia, sa, ib, sb in self.layout.crossings:
-            for r, sc, other in ((ia, sa, ib), (ib, sb, ia)):
-                if r == ri and abs(s - sc) < self.layout.roads[other].half_width + extra:
-                    return True
-        return False
-
-    def static(self, xy, yaw, z, model, margin=0.2, footprint: tuple[float, float] | None = None) -> Trajectory | None:
-        """A standing object, if its footprint (length, width; default the model's box) is free."""
-        tr = static_trajectory(self.times, xy, yaw, z)
-        length, width = footprint if footprint is not None else (model.size[1], model.size[0])
-        return tr if self.world.try_add(tr, length, width, margin) else None
+from scenes.synthetic.furniture import place_furniture
+from scenes.synthetic.layout import Layout
+from scenes.synthetic.placement import Placer, SceneObject, StaticItem
+from scenes.synthetic.trajectories import Trajectory, polyline_trajectory, road_trajectory
 
 
 def populate(rng: np.random.Generator, cfg: TrafficConfig, layout: Layout, times: np.ndarray,
@@ -89,7 +32,7 @@ def populate(rng: np.random.Generator, cfg: TrafficConfig, layout: Layout, times
     statics: list[StaticItem] = []
     if construction_zone:
         _work_zone(pl, counts, objects, statics)
-    _statics(pl, cfg, statics)
+    place_furniture(pl, cfg, statics)
     lane_speed: dict = {ego_lane: None}
     for cls in ("bus", "trailer", "truck", "construction_vehicle", "car", "motorcycle"):
         while counts[cls] > 0:
@@ -149,60 +92,6 @@ def _work_zone(pl: Placer, counts, objects, statics) -> None:
         xy = rd.point(s, d_mid)
         if pl.static(xy, float(rd.heading(s)), m.size[2] / 2, m) is not None:
             statics.append(StaticItem(m, xy, float(rd.heading(s)), m.size[2] / 2, "container"))
-
-
-def _statics(pl: Placer, cfg: TrafficConfig, statics) -> None:
-    rng = pl.rng
-    kinds, weights = DISTRACTORS, np.array([25, 15, 20, 15, 10, 15], float)
-    for _ in range(rng.poisson(cfg.distractors_per_100m * pl.length / 100)):
-        kind = str(rng.choice(kinds, p=weights / weights.sum()))
-        m = make_distractor(rng, kind)
-        rd, ri, s = pl.road_s()
-        right = bool(rng.random() < 0.5)
-        if kind == "low_wall":
-            d, yaw = abs(rd.sidewalk_offset(right, 1.0)) + 0.4, float(rd.heading(s))
-        elif kind == "container":
-            d, yaw = abs(rd.park_offset(right)), float(rd.heading(s))
-        elif kind in ("pole", "sign", "bollard"):
-            d, yaw = abs(rd.sidewalk_offset(right, 0.08)), float(rd.heading(s)) + (0 if right else np.pi)
-        else:
-            d, yaw = abs(rd.sidewalk_offset(right, rng.uniform(0.2, 0.9))), float(rng.uniform(-np.pi, np.pi))
-        if pl.near_crossing(ri, s, 4.0 if kind in ("pole", "sign", "bollard") else 8.0):
-            continue
-        xy = rd.point(s, -d if right else d)
-        z = float(pl.layout.ground.ground_z(xy[None])[0]) + m.size[2] / 2
-        if kind == "pole":
-            yaw = float(rd.heading(s)) + (np.pi / 2 if right else -np.pi / 2)  # the lamp arm reaches over the road
-        if pl.static(xy, yaw, z, m, 0.1) is not None:
-            statics.append(StaticItem(m, xy, yaw, z, kind))
-    for _ in range(rng.poisson(cfg.trees_per_100m * pl.length / 100)):
-        rd, ri, s = pl.road_s()
-        right = bool(rng.random() < 0.5)
-        d = abs(rd.sidewalk_offset(right, 0.85)) if rng.random() < 0.6 else abs(rd.sidewalk_offset(right, 1.0)) + rng.uniform(1, 4)
-        xy = rd.point(s, -d if right else d)
-        m = make_tree(rng)
-        if pl.near_crossing(ri, s, 6.0):
-            continue
-        z = float(pl.layout.ground.ground_z(xy[None])[0]) + m.size[2] / 2
-        if pl.static(xy, 0.0, z, m, 0.1, footprint=(0.8, 0.8)) is not None:
-            statics.append(StaticItem(m, xy, 0.0, z, "tree"))
-
-
-def make_tree(rng) -> ObjectModel:
-    from scenes.synthetic.materials import MAT
-    from scenes.synthetic.mesh import PartMesh
-    pm = PartMesh()
-    trunk_h, r = rng.uniform(2.0, 3.5), rng.uniform(0.1, 0.22)
-    crown = rng.uniform(1.5, 3.0)
-    h = trunk_h + 1.6 * crown
-    pm.cyl((0, 0, -h / 2 + trunk_h / 2 + 0.3), r, trunk_h + 0.6, "z", MAT["bark"], res=8)
-    for k in range(int(rng.integers(1, 4))):
-        off = rng.normal(0, 0.35 * crown, 3) * [1, 1, 0.4]
-        rad = crown * rng.uniform(0.6, 1.0)
-        pm.add("sphere", (off[0], off[1], -h / 2 + trunk_h + 0.8 * crown + off[2]), (2 * rad, 2 * rad, 1.7 * rad),
-               MAT["foliage"], res=6)
-    v, f, m = pm.arrays()
-    return ObjectModel("tree", -1, None, np.array([2 * crown, 2 * crown, h]), v, f, m, [], np.zeros((4, 3), np.float32))
 
 
 def _vehicle(pl: Placer, cls: str, cfg: TrafficConfig, objects, lane_speed, ego_dist) -> str | None:

@@ -15,7 +15,8 @@ from scenes.synthetic.materials import MAT
 from scenes.synthetic.mesh import MeshAccumulator, SceneMesh, _unit, posed_vertices, rot_xyz
 from scenes.synthetic.shading import Lighting
 from scenes.synthetic.shadows import ShadowMap
-from scenes.synthetic.traffic import SceneObject, StaticItem, populate
+from scenes.synthetic.placement import SceneObject, StaticItem
+from scenes.synthetic.traffic import populate
 from scenes.synthetic.trajectories import Trajectory, road_trajectory, speed_profile, time_grid
 
 KEYFRAME_US = 500_000
