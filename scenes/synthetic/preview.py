@@ -45,9 +45,10 @@ def bev_panel(sample, size_px: int, extent_m: float = 60.0) -> np.ndarray:
     p = sample.points
     u = ((p[:, 0] + extent_m) * s).astype(int)
     v = ((extent_m - p[:, 1]) * s).astype(int)
-    ok = (u >= 0) & (u < size_px) & (v >= 0) & (v < size_px)
-    shade = np.clip(60 + 40 * (p[ok, 2] + 2), 60, 255).astype(np.uint8)
-    img[v[ok], u[ok]] = np.stack([shade, shade, shade], 1)
+    for du, dv in ((0, 0), (1, 0), (0, 1), (1, 1)):  # 2x2 dots, coloured by height above the ground
+        ok = (u + du >= 0) & (u + du < size_px) & (v + dv >= 0) & (v + dv < size_px)
+        z = np.clip((p[ok, 2] + 1.84) / 4.0, 0, 1)
+        img[v[ok] + dv, u[ok] + du] = cv2.applyColorMap((80 + 175 * z).astype(np.uint8)[:, None], cv2.COLORMAP_VIRIDIS)[:, 0]
     b = sample.boxes
     for poly, lab in zip(b.bev_polygons(), b.labels):
         q = np.stack([(poly[:, 0] + extent_m) * s, (extent_m - poly[:, 1]) * s], 1).astype(np.int32)
