@@ -111,9 +111,12 @@ class NeckConfig:
     channels: tuple[int, ...] = (128, 256)
     upsample_strides: tuple[int, ...] = (1, 2)
     upsample_channels: tuple[int, ...] = (256, 256)
+    first_conv: bool = True   # false: stage 0 is the identity (channels[0] must equal the BEV channels)
 
     def __post_init__(self):
         n = len(self.layer_nums)
+        _require(self.first_conv or self.layer_nums[0] == 0, "layer_nums",
+                 "with first_conv false, stage 0 has no layers (layer_nums[0] must be 0)")
         _require(n >= 1 and all(len(t) == n for t in (self.strides, self.channels, self.upsample_strides,
                                                        self.upsample_channels)),
                  "layer_nums", "layer_nums, strides, channels, upsample_strides, upsample_channels need equal lengths")
@@ -260,6 +263,10 @@ class DetectorConfig:
         s = self.backbone.stride
         _require(nx % s == 0 and ny % s == 0, "voxel.voxel_size",
                  f"grid {nx}x{ny} is not divisible by the backbone stride {s}")
+        if not self.neck.first_conv:
+            _require(self.neck.channels[0] == self.backbone.out_channels, "neck.channels",
+                     f"with neck.first_conv false, channels[0] must be the BEV's {self.backbone.out_channels} "
+                     "(backbone.out_channels; pillar grids have one z cell left)")
         _require(len(self.decode.circle_radius2) == len(self.head.tasks), "decode.circle_radius2",
                  f"needs one radius per task ({len(self.head.tasks)})")
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from det3d.config import NeckConfig
+from det3d.config import ConfigError, NeckConfig
 from det3d.distributed import GlobalBatchNorm
 
 
@@ -19,9 +19,15 @@ class BEVNeck(nn.Module):
         self.stages = nn.ModuleList()
         self.ups = nn.ModuleList()
         cin = in_channels
-        for n, s, ch, us, uch in zip(cfg.layer_nums, cfg.strides, cfg.channels, cfg.upsample_strides,
-                                     cfg.upsample_channels):
-            self.stages.append(nn.Sequential(conv_bn_relu(cin, ch, 3, s), *[conv_bn_relu(ch, ch) for _ in range(n)]))
+        for i, (n, s, ch, us, uch) in enumerate(zip(cfg.layer_nums, cfg.strides, cfg.channels, cfg.upsample_strides,
+                                                   cfg.upsample_channels)):
+            if i == 0 and not cfg.first_conv:
+                if ch != in_channels:
+                    raise ConfigError("neck.channels", f"channels[0] {ch} must equal the BEV's {in_channels} "
+                                                       "channels when first_conv is false")
+                self.stages.append(nn.Identity())   # the encoder's BEV goes straight to the concat
+            else:
+                self.stages.append(nn.Sequential(conv_bn_relu(cin, ch, 3, s), *[conv_bn_relu(ch, ch) for _ in range(n)]))
             up = (nn.Conv2d(ch, uch, 1, bias=False) if us == 1
                   else nn.ConvTranspose2d(ch, uch, us, stride=us, bias=False))
             self.ups.append(nn.Sequential(up, GlobalBatchNorm(uch), nn.ReLU(inplace=True)))

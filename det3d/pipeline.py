@@ -8,6 +8,7 @@ format), ``metrics_<split>.json`` (the devkit's metrics_summary layout) and ``ru
 from __future__ import annotations
 
 import json
+import os
 import platform
 import subprocess
 import time
@@ -55,6 +56,16 @@ def git_commit() -> str:
         return sha + ("-dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+
+
+def cpu_threads(num_workers: int, local_world_size: int = 1) -> int:
+    """Intra-op threads for one training process on the CPU: the cores left after the data workers.
+
+    On the 2-core reference machine with one data worker that is 1: spconv's CPU convs run on one
+    thread anyway (det3d.spconv_compat), and OpenMP teams on an oversubscribed machine spin-wait (a
+    2-thread train step was measured 7x slower than a 1-thread one while other jobs ran)."""
+    cores = (os.cpu_count() or 1) // max(1, local_world_size)
+    return max(1, cores - num_workers)
 
 
 def open_reader(spec: DataSpec, cfg: DetectorConfig) -> NuScenesReader:
@@ -112,8 +123,13 @@ def prepare_gt_database(cfg: DetectorConfig, reader: NuScenesReader, painted: Pa
 
 def train_detector(cfg: DetectorConfig, train: DataSpec, out: str | Path, device: str = "cpu",
                    dist_info: DistInfo = DistInfo(), resume: bool = False, stop_after_epoch: int | None = None,
-                   gt_db_dir: str | Path | None = None):
-    """Train on ``train``; returns :class:`det3d.train.FitResult` and writes model.pt when finished."""
+                   gt_db_dir: str | Path | None = None, threads: int | None = None):
+    """Train on ``train``; returns :class:`det3d.train.FitResult` and writes model.pt when finished.
+
+    ``threads``: torch intra-op threads on the CPU (default :func:`cpu_threads`)."""
+    if not device.startswith("cuda"):
+        torch.set_num_threads(threads or cpu_threads(cfg.train.num_workers,
+                                                     int(os.environ.get("LOCAL_WORLD_SIZE", "1"))))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     commit = git_commit()
@@ -143,14 +159,17 @@ def load_model(path: str | Path, device: str = "cpu") -> CenterPoint:
 
 
 def evaluate_detector(model: CenterPoint, spec: DataSpec, out: str | Path, device: str = "cpu",
-                      progress: bool = True) -> dict[str, Any]:
+                      progress: bool = True, num_workers: int = 1, threads: int | None = None) -> dict[str, Any]:
     """Predict ``spec``'s split, write ``results_<split>.json`` and ``metrics_<split>.json``; -> summary."""
+    if not device.startswith("cuda"):
+        torch.set_num_threads(threads or cpu_threads(num_workers))
     out = Path(out)
     cfg = model.cfg
     reader = open_reader(spec, cfg)
     painted = open_painted(spec, reader, cfg)
     t0 = time.perf_counter()
-    preds = predict(model, DetectionDataset(reader, cfg, train=False, painted=painted), device, progress=progress)
+    preds = predict(model, DetectionDataset(reader, cfg, train=False, painted=painted), device,
+                    num_workers=num_workers, progress=progress)
     infer_s = time.perf_counter() - t0
     boxes = write_predictions(out / f"results_{spec.split}.json", preds, reader.sample_tokens, cfg.points.painted)
     metrics = evaluate(load_ground_truth(spec.dataroot, spec.version, spec.split), boxes)
@@ -172,4 +191,4 @@ def summary_line(summary: dict[str, Any]) -> str:
 
 
 __all__ = ["DataSpec", "train_detector", "evaluate_detector", "load_model", "write_run_info", "summary_line",
-           "open_reader", "open_painted", "prepare_gt_database", "git_commit", "json"]
+           "open_reader", "open_painted", "prepare_gt_database", "git_commit", "cpu_threads"]

@@ -10,8 +10,16 @@ importing this module installs the CPU shim, so no other file has to know about 
 2. In eval mode spconv fuses bias and activation into the conv, and the CPU path asserts
    ``features.is_cuda`` ("cpu don't support act and bias"). Our sparse convs are therefore always
    ``bias=False`` followed by BatchNorm, which also is what CenterPoint's sparse blocks do.
+3. Found here (not in ANCHORS.md): with more than one torch intra-op thread, the CPU gather-GEMM-
+   scatter of ``ops.indice_conv`` / ``ops.indice_conv_backward`` intermittently returns wrong sums
+   (``SpconvOps.scatter_add_cpu`` races: errors of the order of the values themselves, see
+   tests/det3d/test_det3d_model.py). The CPU path therefore runs those two ops with one intra-op
+   thread; the rest of the model keeps its threads. With one thread they are also deterministic, which
+   exact resume needs. (spconv's CPU convs are effectively single-threaded anyway.)
 """
 from __future__ import annotations
+
+import functools
 
 import torch
 import spconv.pytorch as spconv
@@ -26,16 +34,36 @@ def _cpu_stream() -> int:
     return 0
 
 
+def _one_thread_on_cpu(fn):
+    """Run ``fn`` with one torch intra-op thread when its features are on the CPU (quirk 3)."""
+    @functools.wraps(fn)
+    def wrapper(features, *args, **kwargs):
+        n = torch.get_num_threads()
+        if features.is_cuda or n == 1:
+            return fn(features, *args, **kwargs)
+        torch.set_num_threads(1)
+        try:
+            return fn(features, *args, **kwargs)
+        finally:
+            torch.set_num_threads(n)
+    wrapper.__wrapped_for_cpu__ = True
+    return wrapper
+
+
 def install_cpu_shims() -> bool:
-    """Patch spconv's stream lookup when CUDA is unavailable (idempotent). Returns whether it patched."""
+    """Patch spconv for CPU use (idempotent): quirk 1 when CUDA is unavailable, quirk 3 always (it
+    only acts on CPU tensors). Returns whether the CUDA-less stream patch is in place."""
     global _PATCHED
-    if torch.cuda.is_available():
-        return False
     if not _PATCHED:
-        for mod in (_cppcore, _ops, _hash):  # each did ``from cppcore import get_current_stream``
-            mod.get_current_stream = _cpu_stream
+        for name in ("indice_conv", "indice_conv_backward"):
+            fn = getattr(_ops, name)
+            if not getattr(fn, "__wrapped_for_cpu__", False):
+                setattr(_ops, name, _one_thread_on_cpu(fn))
+        if not torch.cuda.is_available():
+            for mod in (_cppcore, _ops, _hash):  # each did ``from cppcore import get_current_stream``
+                mod.get_current_stream = _cpu_stream
         _PATCHED = True
-    return True
+    return _ops.get_current_stream is _cpu_stream
 
 
 def subm_conv(in_ch: int, out_ch: int, kernel: int | tuple[int, int, int] = 3, indice_key: str | None = None):

@@ -3,7 +3,8 @@ resume, a tqdm bar and a JSONL scalar log.
 
 Exact resume: the data of every step is a function of (seed, epoch, index) (see :mod:`det3d.dataset`),
 the model has no random layers, and a checkpoint holds model, optimiser and scheduler states, so stopping
-after epoch k and resuming gives bit-identical weights to an uninterrupted run on CPU.
+after epoch k and resuming gives bit-identical weights to an uninterrupted run on CPU with the same
+intra-op thread count (float reductions are split by thread, so 1 and 2 threads round differently).
 """
 from __future__ import annotations
 

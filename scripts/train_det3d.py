@@ -13,7 +13,6 @@ config.yaml, gt_database/, results_<val>.json (official nuScenes format), metric
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from pathlib import Path
@@ -44,6 +43,8 @@ def main(argv=None) -> int:
     ap.add_argument("--stop-after-epoch", type=int, help="stop (checkpointed) after this many epochs")
     ap.add_argument("--gt-db", help="GT-sampling database folder (default OUT/gt_database; built when stale)")
     ap.add_argument("--no-eval", action="store_true", help="skip the val-split evaluation")
+    ap.add_argument("--threads", type=int, help="torch CPU threads per process (default: cores left after the "
+                                                "data workers, det3d.pipeline.cpu_threads)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
     args = ap.parse_args(argv)
     t0 = time.perf_counter()
@@ -52,13 +53,12 @@ def main(argv=None) -> int:
         if args.device.startswith("cuda") and not torch.cuda.is_available():
             raise ConfigError("--device", "cuda was asked for but torch sees no CUDA device")
         dist_info = init_distributed(args.device)
-        if dist_info.world_size > 1 and not args.device.startswith("cuda"):
-            torch.set_num_threads(max(1, (os.cpu_count() or 1) // int(os.environ.get("LOCAL_WORLD_SIZE", "1"))))
         device = f"cuda:{dist_info.local_rank}" if args.device.startswith("cuda") else "cpu"
         if device.startswith("cuda"):
             torch.cuda.set_device(device)
         train = DataSpec(args.data, args.version, args.train_split, args.painted)
-        result = train_detector(cfg, train, args.out, device, dist_info, args.resume, args.stop_after_epoch, args.gt_db)
+        result = train_detector(cfg, train, args.out, device, dist_info, args.resume, args.stop_after_epoch, args.gt_db,
+                                args.threads)
         info = {"config": args.config, "overrides": args.set, "seed": cfg.train.seed, "world_size": dist_info.world_size,
                 "device": args.device, "epochs_done": result.epochs_done, "steps": result.steps,
                 "train_wall_s": round(result.wall_s, 2)}

@@ -5,8 +5,8 @@ points:
   channels: 5
   nsweeps: 10
 voxel:
-  point_range: [-51.2, -51.2, -5.0, 51.2, 51.2, 3.0]
-  voxel_size: [0.2, 0.2, 8.0]
+  point_range: [-50.0, -50.0, -5.0, 50.0, 50.0, 3.0]
+  voxel_size: [0.25, 0.25, 8.0]
   max_points_per_voxel: 10
   max_voxels_train: 60000
   max_voxels_eval: 60000
@@ -17,15 +17,15 @@ backbone:
   z_kernel: 1
   out_channels: 64
 neck:
-  layer_nums: [1, 2]
+  layer_nums: [0, 2]
   strides: [1, 2]
-  channels: [64, 128]
+  channels: [32, 64]
   upsample_strides: [1, 2]
-  upsample_channels: [64, 64]
+  upsample_channels: [32, 32]
 head:
-  share_channels: 64
+  share_channels: 32
   head_convs: 1
-  final_kernel: 3
+  final_kernel: 1
 augment:
   gt_sampling: false
   flip_x: false
@@ -34,7 +34,7 @@ augment:
   scale: [1.0, 1.0]
   translation_std: 0.0
 train:
-  epochs: 40
+  epochs: 30
   batch_size: 1
   lr_max: 0.003
   num_workers: 1

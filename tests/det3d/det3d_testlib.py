@@ -82,3 +82,16 @@ def paint_by_boxes(points: np.ndarray, boxes: Boxes3D) -> np.ndarray:
     scores[~hit, 0] = 1.0
     scores[np.flatnonzero(hit), 1 + boxes.labels[inside[hit].argmax(axis=1)]] = 1.0
     return np.concatenate([points, scores], axis=1).astype(np.float32)
+
+
+def write_painted_store(root: Path, reader: NuScenesReader, split: str) -> Path:
+    """A real ``painting.store`` store of the split, painted by :func:`paint_by_boxes` (boxes as masks)."""
+    from painting.store import make_header, write_manifest, write_sample_file
+    header = make_header(reader.dataroot, reader.version, split, reader.nsweeps, reader.min_distance, [],
+                         {"kind": "det3d-test-boxes"}, {}, reader.sample_tokens)
+    painter = InTestPaintedStore(reader)
+    for token in reader.sample_tokens:
+        rec = write_sample_file(root, token, painter.load(token), header["config_hash"])
+        header["samples"][token] = {k: rec[k] for k in ("file", "sha256", "num_points", "bytes")}
+    write_manifest(Path(root), header)
+    return Path(root)

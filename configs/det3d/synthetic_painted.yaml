@@ -1,0 +1,49 @@
+# The benchmark-world detector (painted points, --painted DIR). synthetic_raw.yaml differs only in points.channels.
+# Sized for CPU: one benchmark-world run (~450 train keyframes, 10 sweeps) must fit in 12 min on 2 cores
+# (docs/BENCHMARKS.md, det3d section): pillar-ish 0.25 m voxels in +-50 m, a light sparse stack to
+# stride 4 (1 m BEV cells), a light neck (32/64 channels) and a 1x1 fused head conv.
+name: synthetic_painted
+points:
+  channels: 16           # x, y, z, intensity, time_lag + background and 10 class scores
+  nsweeps: 10
+voxel:
+  point_range: [-50.0, -50.0, -5.0, 50.0, 50.0, 3.0]
+  voxel_size: [0.25, 0.25, 8.0]
+  max_points_per_voxel: 10
+  max_voxels_train: 60000
+  max_voxels_eval: 60000
+backbone:
+  channels: [16, 32, 64]
+  blocks: [1, 1, 1]
+  residual: false
+  z_kernel: 1
+  out_channels: 64
+neck:
+  layer_nums: [0, 2]
+  strides: [1, 2]
+  channels: [32, 64]
+  upsample_strides: [1, 2]
+  upsample_channels: [32, 32]
+head:
+  share_channels: 32
+  head_convs: 1
+  final_kernel: 1
+decode:
+  score_threshold: 0.1
+  nms: rotate
+  nms_iou_threshold: 0.2
+augment:
+  gt_sampling: true
+  db_min_points: 5
+  flip_x: true
+  flip_y: true
+  rotation: [-0.7853981633974483, 0.7853981633974483]
+  scale: [0.95, 1.05]
+  translation_std: 0.5
+train:
+  epochs: 8
+  batch_size: 4
+  lr_max: 0.002
+  num_workers: 1
+  log_every: 10
+  seed: 0
