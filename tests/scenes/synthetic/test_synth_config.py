@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from collections import Counter
+from pathlib import Path
 
 import pytest
 
@@ -10,8 +11,7 @@ from scenes.config import ConfigError
 from scenes.synthetic.config import NUSCENES_CLASS_SHARES, load_world_config
 from scenes.synthetic.world import build_world
 
-from conftest import REPO
-
+REPO = Path(__file__).resolve().parents[3]
 WORLDS = REPO / "configs" / "world"
 
 

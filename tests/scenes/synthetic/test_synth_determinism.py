@@ -13,7 +13,8 @@ import numpy as np
 from scenes.synthetic.job import part_path
 from scenes.synthetic.world import build_world
 
-from conftest import REPO, TINY
+REPO = Path(__file__).resolve().parents[3]
+TINY = REPO / "configs" / "world" / "tiny.yaml"
 
 
 def _files(root: Path) -> dict[str, bytes]:

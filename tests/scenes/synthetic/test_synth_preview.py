@@ -3,10 +3,12 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 
-from conftest import REPO, TINY
+REPO = Path(__file__).resolve().parents[3]
+TINY = REPO / "configs" / "world" / "tiny.yaml"
 
 
 def test_preview_png(tiny_world, tiny_cfg, tmp_path):
