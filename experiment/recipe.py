@@ -1,0 +1,163 @@
+"""The recipe: world -> seg2d variants -> painted splits -> det3d runs -> report, as resumable stages.
+
+Every tool runs as its own process through its command-line script (the same commands a user would type,
+recorded in each stage's ``log.txt``), so a stage can be rerun by hand and a killed recipe resumes
+stage by stage, each tool from its own last checkpoint.
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+from experiment.config import SEG_ROWS, ExperimentConfig, repo_path
+from experiment.stages import Stage, run_command
+
+SCRIPTS = repo_path("scripts")
+PY = sys.executable
+
+
+def _yaml(path: str) -> dict:
+    """A config file's content: the stage key depends on what a config says, not on its file name."""
+    return yaml.safe_load(repo_path(path).read_text()) or {}
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each stage writes, under the experiment's ``out`` folder."""
+
+    out: Path
+
+    def world(self) -> Path:
+        return self.out / "world"
+
+    def seg2d(self, variant: str, seed: int) -> Path:
+        return self.out / "seg2d" / f"{variant}_s{seed}"
+
+    def painted(self, source: str) -> Path:
+        return self.out / "painted" / source
+
+    def det3d(self, row: str, seed: int) -> Path:
+        return self.out / "det3d" / f"{row}_s{seed}"
+
+
+def paint_source(row: str, seed: int) -> str:
+    """The painted store a row reads: the oracle's is shared by all seeds, a segmenter's is per seed."""
+    return "oracle" if row == "oracle" else f"{row}_s{seed}"
+
+
+class Recipe:
+    """Builds the stages of one experiment; ``stages()`` lists them in dependency order."""
+
+    def __init__(self, cfg: ExperimentConfig, out: Path):
+        self.cfg = cfg
+        self.layout = Layout(Path(out))
+        d = cfg.data
+        self.dataroot = str(self.layout.world() if d.world else Path(d.dataroot).expanduser().resolve())
+        self.data_key = ({"world": _yaml(d.world), "seed": d.world_seed} if d.world else
+                         {"dataroot": self.dataroot, "version": d.version})
+        self._keys: dict[str, object] = {}
+
+    # ---------------------------------------------------------------------------------- stages
+    def stages(self) -> list[Stage]:
+        cfg = self.cfg
+        out = [self.data_stage()]
+        for seed in cfg.seeds:
+            out += [self.seg2d_stage(v, seed) for v in cfg.seg2d.variants]
+        sources = []
+        for seed in cfg.seeds:
+            for row in cfg.painted_rows:
+                s = paint_source(row, seed)
+                if s not in sources:
+                    sources.append(s)
+                    out.append(self.paint_stage(row, seed))
+        for seed in cfg.seeds:
+            out += [self.det3d_stage(row, seed) for row in cfg.rows]
+        return out
+
+    def _data_args(self) -> list[str]:
+        return ["--data", self.dataroot, "--version", self.cfg.data.version]
+
+    def data_stage(self) -> Stage:
+        d = self.cfg.data
+        folder = self.layout.out / "stages" / "data"
+
+        def run(f: Path, resume: bool) -> None:
+            if d.world:
+                run_command([PY, SCRIPTS / "make_synthetic.py", "--config", repo_path(d.world), "--seed", str(d.world_seed),
+                             "--out", self.dataroot, "--workers", str(d.world_workers)], f / "log.txt", "data")
+            run_command([PY, "-m", "experiment.check_data", *self._data_args(), "--splits", d.train_split, d.val_split,
+                         "--out", f / "data.json"], f / "log.txt", "data")
+        key = {"data": self.data_key, "splits": [d.train_split, d.val_split]}
+        self._keys["data"] = key
+        return Stage("data", folder, key, run, {"summary": str(folder / "data.json")})
+
+    def seg2d_stage(self, variant: str, seed: int) -> Stage:
+        s, d = self.cfg.seg2d, self.cfg.data
+        folder = self.layout.seg2d(variant, seed)
+        config = repo_path(f"{s.config_dir}/{variant}.yaml")
+        sets = [a for o in s.overrides for a in ("--set", o)]
+        threads = ["--threads", str(s.threads)] if s.threads else []
+
+        def run(f: Path, resume: bool) -> None:
+            train = f / "train"
+            again = ["--resume"] if (train / "checkpoint_last.pt").is_file() else []
+            run_command([PY, SCRIPTS / "train_seg2d.py", "--config", config, *self._data_args(), "--split", d.train_split,
+                         "--out", train, "--seed", str(seed), "--device", self.cfg.device, *threads, *sets, *again],
+                        f / "log.txt", f"seg2d {variant} seed {seed}")
+            run_command([PY, SCRIPTS / "eval_seg2d.py", "--ckpt", train / "model_final.pt", *self._data_args(),
+                         "--split", d.val_split, "--out", f / "eval", "--every", str(s.eval_every),
+                         "--device", self.cfg.device, *threads], f / "log.txt", f"seg2d eval {variant} seed {seed}")
+        key = {"data": self._keys["data"], "variant": variant, "config": _yaml(str(config)), "overrides": list(s.overrides),
+               "seed": seed, "train_split": d.train_split}
+        self._keys[f"seg2d/{variant}/{seed}"] = key
+        return Stage(f"seg2d {variant} seed {seed}", folder, key, run,
+                     {"checkpoint": str(folder / "train" / "model_final.pt"), "metrics": str(folder / "eval" / "metrics.json")})
+
+    def paint_stage(self, row: str, seed: int) -> Stage:
+        p, d = self.cfg.paint, self.cfg.data
+        source = paint_source(row, seed)
+        folder = self.layout.painted(source)
+        seg = SEG_ROWS.get(row)
+        if seg is None:
+            src_args, src_key = ["--oracle", "--oracle-stride", str(p.oracle_stride)], {"oracle": p.oracle_stride}
+        else:
+            ckpt = self.layout.seg2d(seg, seed) / "train" / "model_final.pt"
+            src_args = ["--seg", str(ckpt), "--seg-input-scale", str(p.seg_input_scale)]
+            src_key = {"seg2d": self._keys[f"seg2d/{seg}/{seed}"], "input_scale": p.seg_input_scale}
+        sets = list(p.overrides) + (["occlusion.enabled=false"] if row == "lwsis_no_occlusion" else [])
+
+        def run(f: Path, resume: bool) -> None:
+            for split in (d.train_split, d.val_split):
+                run_command([PY, SCRIPTS / "paint_dataset.py", *self._data_args(), "--split", split, *src_args,
+                             "--out", f / split, "--nsweeps", str(p.nsweeps), "--workers", str(p.workers),
+                             "--config", repo_path(p.config), *[a for o in sets for a in ("--set", o)],
+                             "--device", self.cfg.device], f / "log.txt", f"paint {source} {split}")
+        key = {"data": self._keys["data"], "source": src_key, "config": _yaml(p.config), "overrides": sets,
+               "nsweeps": p.nsweeps}
+        self._keys[f"paint/{source}"] = key
+        return Stage(f"paint {source}", folder, key, run, {"store": str(folder)})
+
+    def det3d_stage(self, row: str, seed: int) -> Stage:
+        c, d = self.cfg.det3d, self.cfg.data
+        folder = self.layout.det3d(row, seed)
+        config = c.raw if row == "raw" else c.painted
+        painted = [] if row == "raw" else ["--painted", str(self.layout.painted(paint_source(row, seed)))]
+        source = "raw" if row == "raw" else paint_source(row, seed)
+        gt_db = self.layout.out / "det3d" / "gt_database" / source  # shared by the seeds of a row
+        sets = [a for o in (*c.overrides, f"train.seed={seed}") for a in ("--set", o)]
+        threads = ["--threads", str(c.threads)] if c.threads else []
+
+        def run(f: Path, resume: bool) -> None:
+            again = ["--resume"] if (f / "checkpoint.pt").is_file() else []
+            run_command([PY, SCRIPTS / "train_det3d.py", "--config", repo_path(config), *self._data_args(),
+                         "--train-split", d.train_split, "--val-split", d.val_split, *painted, "--out", f,
+                         "--gt-db", gt_db, "--device", self.cfg.device, *threads, *sets, *again],
+                        f / "log.txt", f"det3d {row} seed {seed}")
+        key = {"data": self._keys["data"], "row": row, "config": _yaml(config), "overrides": list(c.overrides),
+               "seed": seed, "painted": self._keys.get(f"paint/{source}")}
+        return Stage(f"det3d {row} seed {seed}", folder, key, run,
+                     {"metrics": str(folder / f"metrics_{d.val_split}.json"),
+                      "results": str(folder / f"results_{d.val_split}.json")})

@@ -1,0 +1,122 @@
+"""Run the recipe's stages in order, then write ``report.md``, ``report.json`` and the figures."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from experiment import figures
+from experiment.config import ROW_TITLES, ExperimentConfig
+from experiment.provenance import git_commit, machine, now_iso
+from experiment.recipe import Layout, Recipe, paint_source
+from experiment.report import collect, positive_classes, table3_markdown
+from experiment.stages import run_stage
+from scenes.config import to_dict
+from scenes.fileio import atomic_write_bytes, atomic_write_json, read_json
+
+STAGE_KINDS = ("data", "seg2d", "paint", "det3d", "report")
+
+
+def run_experiment(cfg: ExperimentConfig, out: str | Path, until: str = "report",
+                   log: Callable[[str], None] = print) -> dict:
+    """Run every stage up to and including kind ``until`` (data, seg2d, paint, det3d, report)."""
+    if until not in STAGE_KINDS:
+        raise ValueError(f"until must be one of {STAGE_KINDS}, got {until!r}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(out / "experiment_config.json", to_dict(cfg), indent=2)
+    recipe = Recipe(cfg, out)
+    last = STAGE_KINDS.index(until)
+    records = {}
+    t0 = time.perf_counter()
+    for stage in recipe.stages():
+        kind = stage.name.split()[0]
+        if STAGE_KINDS.index(kind) > last:
+            break
+        records[stage.name] = run_stage(stage, log)
+    if until == "report":
+        write_report(cfg, out, records, time.perf_counter() - t0)
+        log(f"report: {out / 'report.md'}")
+    return records
+
+
+def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float) -> dict:
+    layout = Layout(out)
+    collected = collect(cfg, layout)
+    figs = make_figures(cfg, layout, collected)
+    provenance = {"config": to_dict(cfg), "seeds": list(cfg.seeds), "git": git_commit(), "machine": machine(),
+                  "finished": now_iso(), "recipe_wall_s_this_run": round(wall_s, 1),
+                  "stages": {name: {"wall_s": r["wall_s"], "finished": r["finished"], "attempts": r["attempts"],
+                                    "skipped_this_run": r["skipped"]} for name, r in records.items()},
+                  "data": read_json(out / "stages" / "data" / "data.json", "data summary")}
+    report = {"name": cfg.name, "table3": collected, "figures": {k: str(v.relative_to(out)) for k, v in figs.items()},
+              "provenance": provenance}
+    atomic_write_json(out / "report.json", report, indent=2)
+    atomic_write_bytes(out / "report.md", render_markdown(cfg, report).encode())
+    return report
+
+
+def make_figures(cfg: ExperimentConfig, layout: Layout, collected: dict) -> dict[str, Path]:
+    from det3d.eval.evaluate import evaluate
+    from det3d.eval.gt_loader import load_ground_truth
+    from det3d.eval.results_json import read_results
+    from painting.store import PaintedStore
+    from scenes.reader import NuScenesReader
+
+    d, seed = cfg.data, cfg.seeds[0]
+    fig_dir = layout.out / "figures"
+    out = {"ap_bars": figures.ap_bars(collected, fig_dir / "per_class_ap.png")}
+    recipe = Recipe(cfg, layout.out)
+    gt = load_ground_truth(recipe.dataroot, d.version, d.val_split)
+    shown = [r for r in ("raw", "lwsis", "oracle") if r in cfg.rows] or list(cfg.rows[:2])
+    preds, metrics = {}, {}
+    for row in shown:
+        pred, _ = read_results(layout.det3d(row, seed) / f"results_{d.val_split}.json", gt.sample_tokens)
+        preds[row], metrics[row] = pred, evaluate(gt, pred)
+    out["pr_curves"] = figures.pr_curves(metrics, ROW_TITLES, fig_dir / "pr_curves_2m.png")
+    reader = NuScenesReader(recipe.dataroot, d.version, d.val_split, nsweeps=1)
+    k = min(cfg.report.bev_sample, len(reader) - 1)
+    sample = reader[k]
+    token_ix = list(gt.sample_tokens).index(sample.token)
+    per_sample = {row: p.select(np.flatnonzero(p.sample_idx == token_ix)) for row, p in preds.items()}
+    out["bev"] = figures.bev(sample, sample.boxes, per_sample, ROW_TITLES, fig_dir / "bev_val_sample.png")
+    row = "lwsis" if "lwsis" in cfg.rows else (cfg.painted_rows[0] if cfg.painted_rows else None)
+    if row is not None:
+        store = PaintedStore(layout.painted(paint_source(row, seed)) / d.val_split)
+        full = NuScenesReader(recipe.dataroot, d.version, d.val_split, nsweeps=cfg.paint.nsweeps)
+        s = full[min(cfg.report.preview_sample, len(full) - 1)]
+        out["painted_cameras"] = figures.painted_cameras(s, store.load(s.token), fig_dir / f"painted_{row}.png")
+    return out
+
+
+def render_markdown(cfg: ExperimentConfig, report: dict) -> str:
+    t3 = report["table3"]
+    prov = report["provenance"]
+    git = prov["git"]
+    lines = [f"# Experiment `{cfg.name}`", "",
+             f"Commit `{git['commit'][:12]}`{' (uncommitted changes present)' if git['dirty'] else ''}, "
+             f"finished {prov['finished']}, seeds {list(cfg.seeds)}, machine {prov['machine']['host']} "
+             f"({prov['machine']['cpu_count']} CPUs, torch {prov['machine'].get('torch')}).", ""]
+    if cfg.notes:
+        lines += [cfg.notes.strip(), ""]
+    lines += ["## Detection on the validation split (nuScenes metric, AP in %)", "",
+              "Per-class AP is the mean over the 0.5/1/2/4 m matching thresholds, as nuScenes reports it"
+              + (f"; mean ± std over {len(cfg.seeds)} seeds." if len(cfg.seeds) > 1 else "; one seed."), "",
+              table3_markdown(t3), ""]
+    if t3["delta_lwsis_minus_raw"] is not None:
+        lines += [f"LWSIS painting changes mAP by {t3['delta_lwsis_minus_raw']['mAP']:+.1f} and improves "
+                  f"{positive_classes(t3)} of 10 classes.", ""]
+    if t3["seg2d"] is not None:
+        from seg2d.ablation import markdown_table
+        lines += ["## Weak segmenters (COCO mask AP on the validation masks, %)", "", markdown_table(t3["seg2d"]), ""]
+    lines += ["## Figures", ""] + [f"![{k}]({v})" for k, v in report["figures"].items()] + [""]
+    lines += ["## Provenance", "", "| stage | wall time (s) | attempts |", "|---|---|---|"]
+    lines += [f"| {name} | {s['wall_s']:.0f} | {s['attempts']} |" for name, s in prov["stages"].items()]
+    d = prov["data"]
+    lines += ["", f"Data: `{d['dataroot']}` version `{d['version']}`; "
+              + "; ".join(f"{k}: {v['samples']} samples / {v['scenes']} scenes" for k, v in d["splits"].items()) + ".",
+              "", "Configuration: `experiment_config.json` beside this report; every stage's command and output "
+              "is in its folder's `log.txt`.", ""]
+    return "\n".join(lines)

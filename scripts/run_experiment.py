@@ -1,0 +1,44 @@
+#!/usr/bin/env python
+"""The whole experiment: world -> weak segmenters -> painted clouds -> detectors -> per-class report.
+
+    scripts/run_experiment.py --config configs/experiment/quick.yaml --out runs/quick
+    scripts/run_experiment.py --config configs/experiment/nuscenes-mini.yaml --out runs/mini \
+        --set data.dataroot=/data/nuscenes
+    scripts/run_experiment.py ... --until data      # stop after a stage kind: data, seg2d, paint, det3d
+
+Each stage is skipped when its outputs exist for the same configuration and resumed when it was cut
+short, so rerunning after a kill continues where it stopped. Writes OUT/report.md, OUT/report.json
+and OUT/figures/.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from experiment.config import ConfigError, load_experiment  # noqa: E402
+from experiment.run import STAGE_KINDS, run_experiment  # noqa: E402
+from experiment.stages import StageFailed  # noqa: E402
+from scenes.errors import DataError  # noqa: E402
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", required=True, help="configs/experiment/<name>.yaml")
+    ap.add_argument("--out", required=True, help="run folder, e.g. runs/<name>")
+    ap.add_argument("--until", default="report", choices=STAGE_KINDS, help="last stage kind to run")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
+    args = ap.parse_args(argv)
+    try:
+        cfg = load_experiment(args.config, args.set)
+        run_experiment(cfg, Path(args.out).resolve(), args.until)
+    except (ConfigError, DataError, StageFailed) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
