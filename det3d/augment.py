@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numba
 import numpy as np
 
 from det3d.config import AugmentConfig
@@ -37,12 +38,27 @@ def transform_boxes(boxes: Boxes3D, linear: np.ndarray, offset) -> Boxes3D:
         yaws=np.arctan2(heading[:, 1], heading[:, 0]), velocities=boxes.velocities @ lin[:2, :2].T)
 
 
+@numba.njit(cache=True)
+def _transform_kernel(points, order, lin, off, out):
+    c = points.shape[1]
+    for i in range(len(order)):
+        j = order[i]
+        x, y, z = float(points[j, 0]), float(points[j, 1]), float(points[j, 2])
+        for a in range(3):
+            out[i, a] = lin[a, 0] * x + lin[a, 1] * y + lin[a, 2] * z + off[a]
+        for ch in range(3, c):
+            out[i, ch] = points[j, ch]
+
+
 def transform_points(points: np.ndarray, linear: np.ndarray, offset, order: np.ndarray | None = None) -> np.ndarray:
-    """Points (rows ``order`` if given) with xyz mapped; other channels copied unchanged."""
-    src = points if order is None else points[order]
-    out = src.copy() if order is None else src
-    out[:, :3] = (src[:, :3].astype(np.float64) @ np.asarray(linear, np.float64).T
-                  + np.asarray(offset, np.float64)).astype(points.dtype)
+    """Points (rows ``order`` if given) with xyz mapped (in float64); other channels copied unchanged.
+
+    One numba pass: the numpy version (gather, float64 copy, matmul, cast) took ~190 ms on a 10-sweep
+    cloud, more than a training step of the benchmark model."""
+    pts = np.ascontiguousarray(points)
+    idx = np.arange(len(pts), dtype=np.int64) if order is None else np.asarray(order, np.int64)
+    out = np.empty((len(idx), pts.shape[1]), pts.dtype)
+    _transform_kernel(pts, idx, np.ascontiguousarray(linear, np.float64), np.asarray(offset, np.float64).reshape(3), out)
     return out
 
 

@@ -34,7 +34,7 @@ class Voxels:
 def _voxelize_kernel(points, lo, vs, grid, max_points, max_voxels, voxel_of_point, coords, sums, counts):
     n, c = points.shape
     size = 1
-    while size < 2 * n + 2:
+    while size < 2 * max_voxels + 2:   # at most max_voxels keys are ever inserted: load <= 1/2
         size *= 2
     mask = size - 1
     table_key = np.full(size, -1, np.int64)

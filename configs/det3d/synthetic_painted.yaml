@@ -14,7 +14,7 @@ voxel:
   max_voxels_eval: 60000
 backbone:
   channels: [16, 32, 64]
-  blocks: [1, 1, 1]
+  blocks: [0, 1, 1]          # stem only at full resolution: the 0.25 m level is the costliest
   residual: false
   z_kernel: 1
   out_channels: 64
