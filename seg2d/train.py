@@ -138,7 +138,8 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
                 scalars = {k: v.detach() for k, v in losses.items()}
                 scalars["loss"] = total.detach()
                 names = sorted(scalars)
-                values = distributed.reduce_mean(torch.stack([scalars[k] for k in names]).float().cpu())
+                # Reduced on the training device (NCCL reduces CUDA tensors only), then read on the host.
+                values = distributed.reduce_mean(torch.stack([scalars[k] for k in names]).float()).cpu()
                 now = time.perf_counter()
                 row = {"iteration": done, "lr": lr, **{k: float(v) for k, v in zip(names, values)},
                        "images_per_s": (done - last_it) * tc.batch_size / max(now - t_last, 1e-9)}

@@ -18,8 +18,8 @@ condinst:
   head_channels: 8
   head_layers: 3
   max_proposals_per_image: 64
-# LWSIS released: pairwise warm-up 1k iterations (BoxInst: 10k).
-boxinst: {pairwise_size: 3, pairwise_dilation: 2, color_thresh: 0.3, warmup_iters: 1000}
+# LWSIS released: pairwise warm-up 1k of 10k iterations (BoxInst: 10k of 90k); here 100 of 1000.
+boxinst: {pairwise_size: 3, pairwise_dilation: 2, color_thresh: 0.3, warmup_iters: 100}
 # GCR on one cue. The paper's combined rule cannot fire on the image cue alone (0.15 * cos <= 0.15 < 0.3),
 # so single-cue variants use the released code's per-cue thresholds: image > 0.30 (weight 0.15),
 # geometry >= 0.5 (weight 0.2).
@@ -30,20 +30,22 @@ gcr:
   tau_img: 0.3
   tau_geo: 0.5
   loss_weight: 1.0
-  warmup_iters: 1000
+  warmup_iters: 100
   max_inside: 100
   max_outside: 100
 # Training schedule (seg2d.train_config.TrainConfig). The same for every variant: the ablation changes
-# only the losses. Chosen by measurement to fit the benchmark world in <= 12 min on 2 CPU cores.
+# only the losses. Sized by measurement (docs/BENCHMARKS.md) so that the slowest variant trains on the
+# benchmark world in <= 12 min on the shared 2-core machine; the loss warm-ups keep LWSIS's released
+# ratio (1k of 10k iterations).
 train:
-  iterations: 2000
+  iterations: 1000
   batch_size: 2
   image_scale: 0.5        # 800x450 benchmark images -> 400x225 model input
   optimizer: adamw
   lr: 0.001
   weight_decay: 0.0001
   schedule: cosine
-  warmup_iters: 100
+  warmup_iters: 50
   grad_clip: 0.0
   hflip_prob: 0.5
   checkpoint_interval: 250

@@ -1,0 +1,75 @@
+#!/usr/bin/env python
+"""Segmenter throughput on the benchmark world: training images/s and inference images/s per variant.
+
+    scripts/bench_seg2d.py --data /work/data/benchmark [--variants boxinst lwsis] [--threads 2] \
+        [--steps 10] [--set train.image_scale=0.5] [--ckpt lwsis=runs/seg2d/lwsis_s0/model_final.pt]
+
+Prints one JSON object: the machine's pace (a float32 matmul reference, GFLOP/s, measured in the same
+process before and after), the load average, and per variant training/inference images/s with the
+ratio to the first variant. Training uses prepared training images at the config's train.image_scale;
+inference takes full-resolution validation images (trained weights with --ckpt, else initial ones, whose
+detections are not representative: pass --ckpt for numbers to publish).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", default="/work/data/benchmark")
+    ap.add_argument("--version", default="v1.0-synthetic")
+    ap.add_argument("--variants", nargs="+", default=["boxinst", "lwsis"])
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=10, help="timed training steps per variant")
+    ap.add_argument("--infer-images", type=int, default=12, help="timed validation images per variant")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--ckpt", action="append", default=[], metavar="VARIANT=PATH", help="trained weights for inference")
+    ap.add_argument("--cache", help="prepared-image cache folder")
+    args = ap.parse_args(argv)
+
+    import torch
+
+    from seg2d.checkpoint import load_checkpoint
+    from seg2d.config_io import load_config
+    from seg2d.data import DataSource
+    from seg2d.dataset import PreparedImages
+    from seg2d.evaluate import split_images
+    from seg2d.speed import inference_speed, reference_gflops, training_speed
+
+    torch.set_num_threads(args.threads)
+    ckpts = dict(item.split("=", 1) for item in args.ckpt)
+    result = {"threads": args.threads, "load_before": os.getloadavg(), "reference_gflops_before": reference_gflops(),
+              "variants": {}}
+    frames = None
+    for variant in args.variants:
+        cfg = load_config(REPO / "configs" / "seg2d" / f"{variant}.yaml", args.set)
+        images = PreparedImages(DataSource(args.data, args.version, "synthetic_train"), cfg, args.cache)
+        if frames is None:
+            val = split_images(DataSource(args.data, args.version, "synthetic_val"), cfg.data.cameras, every=7)
+            frames = [cam.image for _, cam in val[: args.infer_images]]
+        train_speed = training_speed(cfg, images, args.steps)
+        model = load_checkpoint(ckpts[variant])[0] if variant in ckpts else None
+        infer = {**inference_speed(cfg, frames, model), "weights": ckpts.get(variant, "initial")}
+        result["variants"][variant] = {"train": train_speed, "inference": infer,
+                                       "minutes_for_config_iterations": cfg.train.iterations * train_speed["s_per_step"] / 60}
+    first = result["variants"][args.variants[0]]
+    for v in result["variants"].values():
+        v["train_ratio_to_first"] = v["train"]["images_per_s"] / first["train"]["images_per_s"]
+        v["inference_ratio_to_first"] = v["inference"]["images_per_s"] / first["inference"]["images_per_s"]
+    result["reference_gflops_after"] = reference_gflops()
+    result["load_after"] = os.getloadavg()
+    print(json.dumps(result, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
