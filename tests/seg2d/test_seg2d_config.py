@@ -21,7 +21,17 @@ def test_each_ablation_yaml_loads_as_its_variant(variant):
     assert cfg.gcr_use_geo == (variant in ("boxinst_gcr_geo", "lwsis"))
     assert cfg.gcr_use_img == (variant in ("boxinst_gcr_img", "boxinst_pla_gcr_img", "lwsis"))
     assert cfg.pla.loss_weight == 0.1 and cfg.pla.store_points == 100 and cfg.pla.train_points == 20
-    assert cfg.boxinst.warmup_iters == 1000 and cfg.boxinst.color_thresh == 0.3
+    assert cfg.boxinst.color_thresh == 0.3
+    # LWSIS's released ratio: the loss warm-ups last a tenth of the schedule.
+    assert cfg.boxinst.warmup_iters * 10 == cfg.train.iterations
+    if cfg.use_pla:
+        assert cfg.pla.warmup_iters == cfg.boxinst.warmup_iters
+    if cfg.use_gcr:
+        assert cfg.gcr.warmup_iters == cfg.boxinst.warmup_iters
+    # The ablation changes only the losses: every variant trains and labels the same way.
+    base = load_config(CONFIGS / "boxinst.yaml")
+    assert (cfg.train, cfg.data, cfg.backbone, cfg.fcos, cfg.condinst) == (
+        base.train, base.data, base.backbone, base.fcos, base.condinst)
 
 
 def test_the_lwsis_yaml_uses_the_paper_gcr_rule():
