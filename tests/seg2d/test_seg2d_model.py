@@ -146,9 +146,11 @@ def test_every_variant_trains(variant):
 def test_warmups_scale_the_pairwise_point_and_gcr_losses():
     model = tiny_model()
     _, batch, sizes, targets = scene()
+    w = model.mask_loss.boxinst.warmup_iters  # the YAML's; PLA and GCR share it
+    assert w == model.mask_loss.pla.warmup_iters == model.mask_loss.gcr.warmup_iters and w % 2 == 0
     early = model(batch, sizes, targets, iteration=0, generator=torch.Generator().manual_seed(0))
-    half = model(batch, sizes, targets, iteration=500, generator=torch.Generator().manual_seed(0))
-    full = model(batch, sizes, targets, iteration=1000, generator=torch.Generator().manual_seed(0))
+    half = model(batch, sizes, targets, iteration=w // 2, generator=torch.Generator().manual_seed(0))
+    full = model(batch, sizes, targets, iteration=w, generator=torch.Generator().manual_seed(0))
     for k in ("loss_pairwise", "loss_point", "loss_gcr"):
         assert early[k].item() == 0.0
         assert half[k].item() == pytest.approx(0.5 * full[k].item(), rel=1e-5)
