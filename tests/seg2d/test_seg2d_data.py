@@ -165,3 +165,14 @@ def test_real_keyframe_boxes_match_the_devkit_and_carry_lidar_positives(real_sam
     strict = prepare_sample(sample, tiny_train_config("lwsis"))
     with_pos = sum(int((it.point_labels == 1).any(axis=1).sum()) for it in strict)
     assert with_pos == sum(len(it.boxes) for it in strict) >= 40
+
+
+def test_training_images_come_from_the_training_split_only(seg2d_tiny_world, tmp_path):
+    cfg = tiny_train_config("boxinst")
+    ds = PreparedImages(DataSource(seg2d_tiny_world, VERSION, "synthetic_train"), cfg, tmp_path, progress=False)
+    train_tokens = set(NuScenesReader(seg2d_tiny_world, VERSION, "synthetic_train").sample_tokens)
+    val = NuScenesReader(seg2d_tiny_world, VERSION, "synthetic_val")
+    used = {e["sample_token"] for e in ds.entries}
+    assert used == train_tokens and not used & set(val.sample_tokens)
+    val_cams = {c.token for s in val.sample_tokens for c in val.camera_frames(val.index.sample_lookup[s]).values()}
+    assert not {e["camera_token"] for e in ds.entries} & val_cams
