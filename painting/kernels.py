@@ -7,6 +7,8 @@ Design (measured in scripts/bench_painting.py, docs/BENCHMARKS.md):
   all cameras are cheap). Inside a chunk the loop runs camera-outer so that each camera's score map is
   fetched from the typed list once per chunk and its gathers stay local; a per-thread scratch holds the
   (up to V) score rows of every point of the chunk until the cameras are combined.
+- ``error_model='numpy'``: IEEE division (inf/NaN) instead of numba's default zero-division check, whose
+  branch and Python-error path blocked vectorisation (measured: 2-3x the instructions).
 - Exact IEEE operation order, no ``fastmath`` reassociation or FMA contraction: the benchmark's numpy
   reference reproduces the outputs bit for bit, and results do not depend on the machine's vector width.
 - float16 score maps are read in place as uint16 bit patterns and widened exactly by LLVM's half -> float
@@ -73,7 +75,7 @@ def _to_f32_overload(x):
     return lambda x: np.float32(x)
 
 
-@nb.njit(inline="always")
+@nb.njit(inline="always", error_model="numpy")
 def _project_chunk(xs, ys, zs, m, mats, v, width, height, min_depth, dz, du, dw, ok):
     """Camera depth, u + 0.5, v + 0.5 and in-view flag of ``m`` points, branch-free so LLVM vectorises it.
 
@@ -101,26 +103,27 @@ def _project_chunk(xs, ys, zs, m, mats, v, width, height, min_depth, dz, du, dw,
         ok[il] = (d > min_depth) & (fu >= zero) & (fu < width) & (fw >= zero) & (fw < height)
 
 
-@nb.njit(inline="always")
-def _better(rows, a, b, i):
+@nb.njit(inline="always", error_model="numpy")
+def _better(rows, a, b):
     """Row a ranks strictly before row b: lower background, then higher class scores in channel order."""
-    if rows[i, a, 0] != rows[i, b, 0]:
-        return rows[i, a, 0] < rows[i, b, 0]
+    if rows[a, 0] != rows[b, 0]:
+        return rows[a, 0] < rows[b, 0]
     for c in range(1, NS):
-        if rows[i, a, c] != rows[i, b, c]:
-            return rows[i, a, c] > rows[i, b, c]
+        if rows[a, c] != rows[b, c]:
+            return rows[a, c] > rows[b, c]
     return False
 
 
-@nb.njit(inline="always")
+@nb.njit(inline="always", error_model="numpy")
 def _load_chunk(points, i0, m, xs, ys, zs):
     for il in range(m):
-        xs[il] = points[i0 + il, 0]
-        ys[il] = points[i0 + il, 1]
-        zs[il] = points[i0 + il, 2]
+        i = np.uint64(i0 + il)     # unsigned: no negative-index wrap code
+        xs[il] = points[i, np.uint64(0)]
+        ys[il] = points[i, np.uint64(1)]
+        zs[il] = points[i, np.uint64(2)]
 
 
-@nb.njit(fastmath=True, cache=True)
+@nb.njit(fastmath=True, cache=True, error_model="numpy")
 def _chunk_box(xs, ys, zs, m, box):
     """box[:] = centre (3) and half-extent (3) of the chunk's axis-aligned bounding box, float64.
 
@@ -145,7 +148,7 @@ def _chunk_box(xs, ys, zs, m, box):
     box[5] = 0.5 * (np.float64(z1) - np.float64(z0))
 
 
-@nb.njit(inline="always")
+@nb.njit(inline="always", error_model="numpy")
 def _box_outside(planes, v, box):
     """True when the box lies wholly outside one of camera v's 5 frustum half-spaces (planes[v, k] . p > 0
     inside), with a margin far above float32 rounding, so culling never changes a result."""
@@ -160,15 +163,22 @@ def _box_outside(planes, v, box):
     return False
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half, min_depth,
                   use_occ, zbuf, zoff, zgw, cell, occ_scale, abs_tol, xs, ys, zs, dz, du, dw, ok, box, rows, rsum,
-                  cnt, sbits, obits, bad):
-    """Stage 1 of a chunk: for every camera, the raw score row (and its sum) of every point it sees."""
+                  cnt, sbits, obits, bad, out):
+    """Stage 1 of a chunk: the raw channels, and for every camera the raw score row (and its sum) of every
+    point it sees. A point's first row goes straight into its output row (the common one-camera case then
+    needs no copy); further rows go to the scratch ``rows``."""
     zero = np.float32(0.0)
+    nv = mats.shape[0]
     cnt[:m] = 0
     sbits[:m] = 0
     obits[:m] = 0
+    for il in range(m):
+        i = np.uint64(i0 + il)
+        for c in range(5):
+            out[i, np.uint64(c)] = points[i, np.uint64(c)]
     _load_chunk(points, i0, m, xs, ys, zs)
     _chunk_box(xs, ys, zs, m, box)
     for v in range(mats.shape[0]):
@@ -196,21 +206,40 @@ def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, 
             mr = min(np.int64(np.floor(dw[il] * sy)), mh - 1)
             base = mr * sr + mc * scol
             k = cnt[il]
+            # Row k of this point: its output row for the first camera, else scratch row il * nv + k - 1.
+            # Four spelled-out loops: binding either array to one name, or passing it to an inlined helper,
+            # costs an atomic incref/decref per point; unsigned indices skip numba's negative-index wrap.
             s = zero
             neg = False
-            if half:                # two copies of the loop: no dtype test per channel
-                for c in range(NS):
-                    val = to_f32(m16[base + c * sc])
-                    neg |= val < zero
-                    rows[il, k, c] = val
-                    s += val
+            if k == 0:
+                r = np.uint64(i0 + il)
+                if half:
+                    for c in range(NS):
+                        val = to_f32(m16[np.uint64(base + c * sc)])
+                        neg |= val < zero
+                        out[r, np.uint64(5 + c)] = val
+                        s += val
+                else:
+                    for c in range(NS):
+                        val = m32[np.uint64(base + c * sc)]
+                        neg |= val < zero
+                        out[r, np.uint64(5 + c)] = val
+                        s += val
             else:
-                for c in range(NS):
-                    val = m32[base + c * sc]
-                    neg |= val < zero
-                    rows[il, k, c] = val
-                    s += val
-            if neg or not (s > zero and s <= BIG):   # NaN/inf make s fail too
+                r = np.uint64(il * nv + k - 1)
+                if half:
+                    for c in range(NS):
+                        val = to_f32(m16[np.uint64(base + c * sc)])
+                        neg |= val < zero
+                        rows[r, np.uint64(c)] = val
+                        s += val
+                else:
+                    for c in range(NS):
+                        val = m32[np.uint64(base + c * sc)]
+                        neg |= val < zero
+                        rows[r, np.uint64(c)] = val
+                        s += val
+            if neg or not (s > zero and s <= BIG):   # NaN/inf make s fail too; a k == 0 row is zeroed later
                 bad[v] = 1
                 continue
             rsum[il, k] = s
@@ -218,59 +247,62 @@ def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, 
             sbits[il] |= 1 << v
 
 
-@nb.njit(cache=True)
-def _combine_chunk(points, i0, m, policy, rows, rsum, cnt, sbits, obits, acc, order, out, seen, occluded):
-    """Stage 2 of a chunk: write the raw channels and the cameras' rows combined by the policy."""
+@nb.njit(cache=True, error_model="numpy")
+def _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, acc, order, out, seen, occluded):
+    """Stage 2 of a chunk: renormalise each point's rows and combine them by the policy into its output row."""
     one = np.float32(1.0)
     zero = np.float32(0.0)
     for il in range(m):
-        i = i0 + il
-        for c in range(5):
-            out[i, c] = points[i, c]
+        i = np.uint64(i0 + il)      # unsigned: no negative-index wrap code in the common paths
         seen[i] = sbits[il]
         occluded[i] = obits[il]
         k = cnt[il]
         if k == 0:
             for c in range(NS):
-                out[i, 5 + c] = zero
+                out[i, np.uint64(5 + c)] = zero
             continue
-        if k == 1:                  # the common case: one camera, its row renormalised to sum 1
-            inv = one / rsum[il, 0]
+        inv = one / rsum[il, 0]
+        if k == 1:                  # the common case: one camera, its row renormalised in place
             for c in range(NS):
-                out[i, 5 + c] = rows[il, 0, c] * inv
+                out[i, np.uint64(5 + c)] = out[i, np.uint64(5 + c)] * inv
             continue
-        for j in range(k):
+        # several cameras: gather all k normalised rows in the scratch (the first camera's last; the
+        # policies depend on the set of rows only, not on their order)
+        r0 = il * nv
+        for c in range(NS):
+            rows[r0 + k - 1, c] = out[i, 5 + c] * inv
+        for j in range(1, k):
             inv = one / rsum[il, j]
             for c in range(NS):
-                rows[il, j, c] = rows[il, j, c] * inv
+                rows[r0 + j - 1, c] = rows[r0 + j - 1, c] * inv
         if policy == POLICY_MAX_FOREGROUND:
-            best = 0
-            for j in range(1, k):
-                if _better(rows, j, best, il):
+            best = r0
+            for j in range(r0 + 1, r0 + k):
+                if _better(rows, j, best):
                     best = j
             for c in range(NS):
-                out[i, 5 + c] = rows[il, best, c]
+                out[i, 5 + c] = rows[best, c]
         elif policy == POLICY_MEAN:
             for j in range(k):                     # insertion sort by rank: order-independent sum
-                order[j] = j
+                order[j] = r0 + j
                 q = j
-                while q > 0 and _better(rows, order[q], order[q - 1], il):
+                while q > 0 and _better(rows, order[q], order[q - 1]):
                     order[q], order[q - 1] = order[q - 1], order[q]
                     q -= 1
             for c in range(NS):
-                acc[c] = rows[il, order[0], c]
+                acc[c] = rows[order[0], c]
             for j in range(1, k):
                 for c in range(NS):
-                    acc[c] += rows[il, order[j], c]
+                    acc[c] += rows[order[j], c]
             kf = np.float32(k)
             for c in range(NS):
                 out[i, 5 + c] = acc[c] / kf
         else:                                      # elementwise max, renormalised
             s = zero
             for c in range(NS):
-                mx = rows[il, 0, c]
-                for j in range(1, k):
-                    mx = max(mx, rows[il, j, c])
+                mx = rows[r0, c]
+                for j in range(r0 + 1, r0 + k):
+                    mx = max(mx, rows[j, c])
                 acc[c] = mx
                 s += mx
             inv = one / s
@@ -278,7 +310,7 @@ def _combine_chunk(points, i0, m, policy, rows, rsum, cnt, sbits, obits, acc, or
                 out[i, 5 + c] = acc[c] * inv
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, error_model="numpy")
 def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half, min_depth,
                  policy, use_occ, zbuf, zoff, zgw, cell, rel_tol, abs_tol, nthreads, out, seen, occluded, bad):
     """Paint ``points`` [N, 5] into ``out`` [N, 16] (see ``painting.paint.paint``).
@@ -299,7 +331,7 @@ def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr
     nchunks = (n + CHUNK - 1) // CHUNK
     nthreads = min(nthreads, max(nchunks, 1))   # an argument: get_num_threads() would block caching
     for t in prange(nthreads):
-        rows = np.empty((CHUNK, nv, NS), np.float32)
+        rows = np.empty((CHUNK * nv, NS), np.float32)
         rsum = np.empty((CHUNK, nv), np.float32)
         cnt = np.empty(CHUNK, np.int64)
         sbits = np.empty(CHUNK, np.int64)
@@ -319,11 +351,11 @@ def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr
             m = min(n, i0 + CHUNK) - i0
             _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half,
                           min_depth, use_occ, zbuf, zoff, zgw, cell, occ_scale, abs_tol, xs, ys, zs, dz, du, dw, ok,
-                          box, rows, rsum, cnt, sbits, obits, bad)
-            _combine_chunk(points, i0, m, policy, rows, rsum, cnt, sbits, obits, acc, order, out, seen, occluded)
+                          box, rows, rsum, cnt, sbits, obits, bad, out)
+            _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, acc, order, out, seen, occluded)
 
 
-@nb.njit(parallel=True, cache=True)
+@nb.njit(parallel=True, cache=True, error_model="numpy")
 def zbuffer_kernel(points, mats, bounds, min_depth, cell, zoff, zgw, zbuf):
     """Per-camera minimum depth over the points in each cell of ``cell[v]`` x ``cell[v]`` image pixels."""
     n = points.shape[0]
@@ -351,7 +383,7 @@ def zbuffer_kernel(points, mats, bounds, min_depth, cell, zoff, zgw, zbuf):
                         zbuf[j] = d
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def min_filter_kernel(zbuf, zoff, zgw, zgh, rx, ry, out):
     """Separable (2 rx + 1) x (2 ry + 1) min filter of every camera's z-buffer (edges clamp)."""
     for v in range(zoff.shape[0]):   # cheap (tens of thousands of cells): not worth a parallel compile
@@ -371,7 +403,7 @@ def min_filter_kernel(zbuf, zoff, zgw, zgh, rx, ry, out):
                 out[o + r * gw + c] = mn
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def decode_half_kernel(bits):
     """uint16 float16 bit patterns -> float32 with the kernels' decoder (tested against numpy)."""
     out = np.empty(bits.shape[0], np.float32)
