@@ -165,8 +165,8 @@ def _box_outside(planes, v, box):
 
 @nb.njit(cache=True, error_model="numpy")
 def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half, min_depth,
-                  use_occ, zbuf, zoff, zgw, cell, occ_scale, abs_tol, xs, ys, zs, dz, du, dw, ok, box, rows, rsum,
-                  cnt, sbits, obits, bad, out):
+                  use_occ, zbuf, zoff, zgw, ccol, crow, coff, roff, occ_scale, abs_tol, xs, ys, zs, dz, du, dw, ok,
+                  box, rows, rsum, cnt, sbits, obits, bad, out):
     """Stage 1 of a chunk: the raw channels, and for every camera the raw score row (and its sum) of every
     point it sees. A point's first row goes straight into its output row (the common one-camera case then
     needs no copy); further rows go to the scratch ``rows``."""
@@ -196,9 +196,9 @@ def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, 
                 continue
             d = dz[il]
             if use_occ:
-                iu = np.int64(np.floor(du[il]))
-                iw = np.int64(np.floor(dw[il]))
-                zc = zbuf[zoff[v] + (iw // cell[v]) * zgw[v] + iu // cell[v]]
+                cc = ccol[np.uint64(coff[v] + np.int64(np.floor(du[il])))]
+                cr = crow[np.uint64(roff[v] + np.int64(np.floor(dw[il])))]
+                zc = zbuf[np.uint64(zoff[v] + cr * zgw[v] + cc)]
                 if d > zc * occ_scale + abs_tol:
                     obits[il] |= 1 << v
                     continue
@@ -312,7 +312,8 @@ def _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, acc, order,
 
 @nb.njit(parallel=True, cache=True, error_model="numpy")
 def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half, min_depth,
-                 policy, use_occ, zbuf, zoff, zgw, cell, rel_tol, abs_tol, nthreads, out, seen, occluded, bad):
+                 policy, use_occ, zbuf, zoff, zgw, ccol, crow, coff, roff, rel_tol, abs_tol, nthreads, out, seen, occluded,
+                 bad):
     """Paint ``points`` [N, 5] into ``out`` [N, 16] (see ``painting.paint.paint``).
 
     mats [V, 12] the top three rows of each lidar2img; planes [V, 5, 4] float64 frustum half-spaces (chunks
@@ -320,7 +321,8 @@ def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr
     mscale [V, 2] map pixels per image pixel (sx, sy); mshape [V, 2] map (h, w); mstride [V, 3] element
     strides (channel, row, col) into camera v's flat map buffer of ``map_len[v]`` elements at address
     ``map_addr[v]``, float16 (bits) where ``map_half[v]`` else float32; zbuf the dilated z-buffers
-    (flat, camera v at zoff[v], width zgw[v], cells of cell[v] px). seen / occluded [N] get bit v set when
+    (flat, camera v at zoff[v], width zgw[v]; pixel -> cell tables as in ``zbuffer_kernel``). seen /
+    occluded [N] get bit v set when
     camera v paints / is refused by the occlusion filter; bad[v] is set when camera v's map holds a pixel
     that is negative, not finite or sums to <= 0 (that pixel is skipped). This parallel shell only hands out
     chunks: the work is in two plain functions, which keeps numba's (slow) parallel compilation small.
@@ -350,19 +352,21 @@ def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr
             i0 = ch * CHUNK
             m = min(n, i0 + CHUNK) - i0
             _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half,
-                          min_depth, use_occ, zbuf, zoff, zgw, cell, occ_scale, abs_tol, xs, ys, zs, dz, du, dw, ok,
-                          box, rows, rsum, cnt, sbits, obits, bad, out)
+                          min_depth, use_occ, zbuf, zoff, zgw, ccol, crow, coff, roff, occ_scale, abs_tol, xs, ys,
+                          zs, dz, du, dw, ok, box, rows, rsum, cnt, sbits, obits, bad, out)
             _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, acc, order, out, seen, occluded)
 
 
 @nb.njit(parallel=True, cache=True, error_model="numpy")
-def zbuffer_kernel(points, mats, bounds, min_depth, cell, zoff, zgw, zbuf):
-    """Per-camera minimum depth over the points in each cell of ``cell[v]`` x ``cell[v]`` image pixels."""
+def zbuffer_kernel(points, mats, planes, bounds, min_depth, zoff, zgw, ccol, crow, coff, roff, nthreads, zbuf):
+    """Per-camera minimum depth over the points in each z-buffer cell, into ``zbuf`` [T, cells] (one buffer
+    per thread, merged by ``min_filter_kernel``). Chunk-outer like ``paint_kernel``: each chunk is loaded
+    and boxed once, culled per camera. ``ccol[coff[v] + col]`` / ``crow[roff[v] + row]`` map camera v's
+    pixel column / row to its cell column / row (tables: no integer division per point)."""
     n = points.shape[0]
     nchunks = (n + CHUNK - 1) // CHUNK
-    for v in prange(mats.shape[0]):
-        o, gw, cv = zoff[v], zgw[v], cell[v]
-        width, height = bounds[v, 0], bounds[v, 1]
+    nthreads = min(nthreads, max(nchunks, 1))
+    for t in prange(nthreads):
         xs = np.empty(CHUNK, np.float32)
         ys = np.empty(CHUNK, np.float32)
         zs = np.empty(CHUNK, np.float32)
@@ -370,30 +374,46 @@ def zbuffer_kernel(points, mats, bounds, min_depth, cell, zoff, zgw, zbuf):
         du = np.empty(CHUNK, np.float32)
         dw = np.empty(CHUNK, np.float32)
         ok = np.empty(CHUNK, np.bool_)
-        for ch in range(nchunks):
+        box = np.empty(6, np.float64)
+        for ch in range(t, nchunks, nthreads):
             i0 = ch * CHUNK
             m = min(n, i0 + CHUNK) - i0
             _load_chunk(points, i0, m, xs, ys, zs)
-            _project_chunk(xs, ys, zs, m, mats, v, width, height, min_depth, dz, du, dw, ok)
-            for il in range(m):
-                if ok[il]:
-                    d = dz[il]
-                    j = o + (np.int64(np.floor(dw[il])) // cv) * gw + np.int64(np.floor(du[il])) // cv
-                    if d < zbuf[j]:
-                        zbuf[j] = d
+            _chunk_box(xs, ys, zs, m, box)
+            for v in range(mats.shape[0]):
+                if _box_outside(planes, v, box):
+                    continue
+                _project_chunk(xs, ys, zs, m, mats, v, bounds[v, 0], bounds[v, 1], min_depth, dz, du, dw, ok)
+                o, gw, co, ro = zoff[v], zgw[v], coff[v], roff[v]
+                for il in range(m):
+                    if ok[il]:
+                        d = dz[il]
+                        cc = ccol[np.uint64(co + np.int64(np.floor(du[il])))]
+                        cr = crow[np.uint64(ro + np.int64(np.floor(dw[il])))]
+                        j = np.uint64(o + cr * gw + cc)
+                        if d < zbuf[t, j]:
+                            zbuf[t, j] = d
 
 
 @nb.njit(cache=True, error_model="numpy")
 def min_filter_kernel(zbuf, zoff, zgw, zgh, rx, ry, out):
-    """Separable (2 rx + 1) x (2 ry + 1) min filter of every camera's z-buffer (edges clamp)."""
-    for v in range(zoff.shape[0]):   # cheap (tens of thousands of cells): not worth a parallel compile
+    """Merge the per-thread buffers (min), then a separable (2 rx + 1) x (2 ry + 1) min filter of every
+    camera's z-buffer (edges clamp). Cheap (tens of thousands of cells): not worth a parallel compile."""
+    nt = zbuf.shape[0]
+    for v in range(zoff.shape[0]):
         o, gw, gh = zoff[v], zgw[v], zgh[v]
+        merged = np.empty(gw * gh, np.float32)
+        for j in range(gw * gh):
+            mn = zbuf[0, o + j]
+            for t in range(1, nt):
+                mn = min(mn, zbuf[t, o + j])
+            merged[j] = mn
         tmp = np.empty(gw * gh, np.float32)
         for r in range(gh):
             for c in range(gw):
                 mn = BIG
                 for d in range(max(0, c - rx), min(gw, c + rx + 1)):
-                    mn = min(mn, zbuf[o + r * gw + d])
+                    mn = min(mn, merged[r * gw + d])
                 tmp[r * gw + c] = mn
         for r in range(gh):
             for c in range(gw):

@@ -130,22 +130,41 @@ def zbuffer_cells(views: Sequence[CameraView], occ: OcclusionConfig) -> np.ndarr
                     np.int64)
 
 
+@dataclass(frozen=True, eq=False)
+class _ZBuffers:
+    """The dilated z-buffers (flat, camera v at zoff[v], zgw[v] cells wide) and the pixel -> cell tables."""
+
+    zbuf: np.ndarray
+    zoff: np.ndarray
+    zgw: np.ndarray
+    ccol: np.ndarray   # cell column of each pixel column, cameras concatenated (camera v at coff[v])
+    crow: np.ndarray
+    coff: np.ndarray
+    roff: np.ndarray
+
+
 def _zbuffers(pts: np.ndarray, cams: _KernelCameras, views: Sequence[CameraView], occ: OcclusionConfig,
-              md: np.float32) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(dilated z-buffers flat, offsets [V], grid widths [V], cells [V]); dummies when the filter is off."""
+              md: np.float32) -> _ZBuffers:
+    """Build and dilate the per-camera z-buffers; 1-element dummies when the filter is off."""
     nv = len(views)
+    z = np.zeros(max(nv, 1), np.int64)
     if not (occ.enabled and nv):
-        z = np.zeros(nv, np.int64)
-        return np.zeros(1, np.float32), z, z, np.ones(nv, np.int64)
+        return _ZBuffers(np.zeros(1, np.float32), z, z, np.zeros(1, np.int64), np.zeros(1, np.int64), z, z)
     cell = zbuffer_cells(views, occ)
     zgw = np.array([-(-v.width // c) for v, c in zip(views, cell)], np.int64)
     zgh = np.array([-(-v.height // c) for v, c in zip(views, cell)], np.int64)
     zoff = np.concatenate([[0], np.cumsum(zgw * zgh)[:-1]]).astype(np.int64)
-    raw = np.full(int((zgw * zgh).sum()), kernels.BIG, np.float32)
-    kernels.zbuffer_kernel(pts, cams.mats, cams.bounds, md, cell, zoff, zgw, raw)
-    zbuf = np.empty_like(raw)
+    ccol = np.concatenate([np.arange(v.width) // c for v, c in zip(views, cell)]).astype(np.int64)
+    crow = np.concatenate([np.arange(v.height) // c for v, c in zip(views, cell)]).astype(np.int64)
+    coff = np.concatenate([[0], np.cumsum([v.width for v in views])[:-1]]).astype(np.int64)
+    roff = np.concatenate([[0], np.cumsum([v.height for v in views])[:-1]]).astype(np.int64)
+    threads = nb.get_num_threads()
+    raw = np.full((threads, int((zgw * zgh).sum())), kernels.BIG, np.float32)
+    kernels.zbuffer_kernel(pts, cams.mats, cams.planes, cams.bounds, md, zoff, zgw, ccol, crow, coff, roff, threads,
+                           raw)
+    zbuf = np.empty(raw.shape[1], np.float32)
     kernels.min_filter_kernel(raw, zoff, zgw, zgh, int(occ.window_x), int(occ.window_y), zbuf)
-    return zbuf, zoff, zgw, cell
+    return _ZBuffers(zbuf, zoff, zgw, ccol, crow, coff, roff)
 
 
 def _check_out(out: np.ndarray | None, n: int) -> np.ndarray:
@@ -171,15 +190,15 @@ def paint_detailed(points: np.ndarray, views: Sequence[CameraView], policy: str 
     nv, n = len(views), len(pts)
     md = np.float32(min_depth)
     cams = _KernelCameras.pack(views, min_depth)
-    zbuf, zoff, zgw, cell = _zbuffers(pts, cams, views, occ, md)
+    zb = _zbuffers(pts, cams, views, occ, md)
     out = _check_out(out, n)
     seen = np.empty(n, np.uint32)
     occluded = np.empty(n, np.uint32)
     bad = np.zeros(max(nv, 1), np.uint8)
     kernels.paint_kernel(pts, cams.mats, cams.planes, cams.bounds, cams.mscale, cams.mshape, cams.mstride,
                          cams.map_addr, cams.map_len, cams.map_half, md, POLICIES.index(policy), bool(occ.enabled),
-                         zbuf, zoff, zgw, cell, np.float32(occ.rel_tol), np.float32(occ.abs_tol),
-                         nb.get_num_threads(), out, seen, occluded, bad)
+                         zb.zbuf, zb.zoff, zb.zgw, zb.ccol, zb.crow, zb.coff, zb.roff, np.float32(occ.rel_tol),
+                         np.float32(occ.abs_tol), nb.get_num_threads(), out, seen, occluded, bad)
     if bad[:nv].any():
         names = [views[v].name for v in np.flatnonzero(bad[:nv])]
         raise DataError(None, f"scores[{', '.join(names)}]",
