@@ -13,6 +13,8 @@ import numpy as np
 from scenes.errors import DataError
 
 POINT_DIMS = 5  # nuScenes .pcd.bin: float32 x, y, z, intensity, ring (or time lag)
+_UMASK = os.umask(0)
+os.umask(_UMASK)
 
 
 @contextlib.contextmanager
@@ -26,6 +28,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes 0600; outputs get the permissions open() would give
     try:
         yield Path(tmp)
         os.replace(tmp, path)

@@ -53,3 +53,13 @@ def test_split_order_is_scene_then_time(fixture_root, tmp_path):
     assert keys == sorted(keys) and len(r) == 6
     with pytest.raises(IndexError):
         r[6]
+
+
+def test_atomic_writes_get_normal_permissions(tmp_path):
+    import os
+    from scenes.fileio import atomic_write_bytes
+    atomic_write_bytes(tmp_path / "x.bin", b"abc")
+    with open(tmp_path / "y.bin", "wb") as f:
+        f.write(b"abc")
+    assert os.stat(tmp_path / "x.bin").st_mode & 0o777 == os.stat(tmp_path / "y.bin").st_mode & 0o777
+    assert not list(tmp_path.glob("*.tmp"))
