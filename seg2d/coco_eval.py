@@ -21,11 +21,12 @@ __all__ = ["CocoAccumulator", "METRICS", "encode_masks"]
 METRICS = ("AP", "AP50", "AP75", "APs", "APm", "APl")
 
 
-def encode_masks(masks: np.ndarray) -> list[dict]:
-    """[N, H, W] bool -> N COCO RLEs (``counts`` as str, JSON-safe)."""
-    if len(masks) == 0:
+def encode_masks(masks: np.ndarray, channels_last: bool = False) -> list[dict]:
+    """[N, H, W] (or [H, W, N] with ``channels_last``) bool -> N COCO RLEs (``counts`` as str, JSON-safe)."""
+    hwn = masks if channels_last else np.moveaxis(masks, 0, -1)
+    if hwn.shape[-1] == 0:
         return []
-    rles = mask_utils.encode(np.asfortranarray(np.moveaxis(masks.astype(np.uint8), 0, -1)))
+    rles = mask_utils.encode(np.asfortranarray(hwn, dtype=np.uint8))
     for r in rles:
         r["counts"] = r["counts"].decode("ascii")
     return rles

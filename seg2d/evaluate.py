@@ -69,18 +69,19 @@ def evaluate(
         chunk = frames[i : i + batch_size]
         images = [cam.image for _, cam in chunk]
         with torch.no_grad():
-            preds = source.instances(images)
+            preds = source.binary_instances(images, MASK_THRESHOLD)
         for (token, cam), image, pred in zip(chunk, images, preds):
             image_id = acc.add_image(cam.width, cam.height, sample_data_token=cam.token, sample_token=token)
             gts = gt_index.for_image(cam.token)
             for m in gts:
                 acc.add_gt(image_id, m.rle, m.label)
-            binary = (pred.masks > MASK_THRESHOLD).cpu().numpy()
-            acc.add_predictions(image_id, encode_masks(binary), pred.classes.tolist(), pred.scores.tolist())
+            acc.add_predictions(image_id, encode_masks(pred.masks, channels_last=True), pred.classes.tolist(),
+                                pred.scores.tolist())
             if len(shown) < vis_images and len(gts) >= 3:
-                keep = pred.scores > VIS_SCORE
-                shown.append((image, gts, Instances(pred.boxes[keep].cpu(), pred.scores[keep].cpu(),
-                                                    pred.classes[keep].cpu(), torch.from_numpy(binary[keep.cpu().numpy()]))))
+                keep = (pred.scores > VIS_SCORE).cpu()
+                masks = torch.from_numpy(np.moveaxis(pred.masks[:, :, keep.numpy()], -1, 0).copy())
+                shown.append((image, gts, Instances(pred.boxes.cpu()[keep], pred.scores.cpu()[keep],
+                                                    pred.classes.cpu()[keep], masks)))
     metrics = acc.evaluate()
     metrics.update({
         "variant": cfg.variant, "seed": cfg.train.seed, "checkpoint": str(ckpt), "git_commit": payload.get("git_commit"),

@@ -43,11 +43,19 @@ def nms(boxes: torch.Tensor, scores: torch.Tensor, iou_thresh: float) -> torch.T
 
 
 def batched_nms(boxes: torch.Tensor, scores: torch.Tensor, classes: torch.Tensor, iou_thresh: float) -> torch.Tensor:
-    """Class-aware NMS: boxes of different classes are shifted apart so they never overlap."""
+    """Class-aware NMS: each class on its own (boxes of different classes never suppress each other).
+
+    Returns kept indices sorted by decreasing score. Per class the overlap matrices are n_c^2 instead of
+    (sum n_c)^2, which matters with FCOS's up to 1000 candidates per level.
+    """
     if boxes.numel() == 0:
         return torch.zeros(0, dtype=torch.long, device=boxes.device)
-    offsets = classes.to(boxes.dtype) * (boxes.max() + 1)
-    return nms(boxes + offsets[:, None], scores, iou_thresh)
+    kept = []
+    for c in classes.unique():
+        idx = (classes == c).nonzero(as_tuple=True)[0]
+        kept.append(idx[nms(boxes[idx], scores[idx], iou_thresh)])
+    kept = torch.cat(kept)
+    return kept[scores[kept].argsort(descending=True, stable=True)]
 
 
 @dataclass

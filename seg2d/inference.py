@@ -9,7 +9,8 @@ Score-map rule. With instance k of class c_k, score s_k and mask probability m_k
 So where instances of one class overlap, the most confident one speaks (no double counting); where
 instances of different classes overlap so much that F > 1, the classes share the pixel in proportion and
 the background gets 0; elsewhere the background takes what the instances leave. The channels sum to 1.
-S_c is formed at the mask stride (4) and upsampled (aligned bilinear) before the rule is applied.
+S_c is formed at the mask stride (4) and interpolated (bilinearly, straight from the cell grid) to the
+output pixels before the rule is applied.
 """
 from __future__ import annotations
 
@@ -21,11 +22,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .layers import aligned_bilinear
 from .model import LWSISModel, RawPrediction
 from .targets import batch_images
 
-__all__ = ["Instances", "SegmenterScoreSource", "combine_scores", "predict", "raw_to_outputs"]
+__all__ = ["BinaryInstances", "Instances", "SegmenterScoreSource", "binary_masks", "combine_scores", "predict", "raw_to_outputs"]
 
 
 @dataclass
@@ -41,14 +41,87 @@ class Instances:
         return self.masks > threshold
 
 
+@dataclass
+class BinaryInstances:
+    """One image's instances with binary masks in the layout pycocotools encodes."""
+
+    boxes: torch.Tensor  # [N, 4] xyxy
+    scores: torch.Tensor  # [N]
+    classes: torch.Tensor  # [N]
+    masks: np.ndarray  # [H, W, N] bool, Fortran order
+
+
+def _cell_coords(out_len: int, model_len: int, stride: int, device: torch.device) -> torch.Tensor:
+    """[out_len] continuous stride-``stride`` cell coordinate of each output pixel centre.
+
+    Output pixel x sits at model-input pixel (x + 0.5) * model_len / out_len - 0.5 (pixel centres at
+    integers), and cell k of a stride-s map at model pixel k * s + s // 2 (seg2d.layers).
+    """
+    x = torch.arange(out_len, device=device, dtype=torch.float32)
+    return ((x + 0.5) * (model_len / out_len) - 0.5 - stride // 2) / stride
+
+
+def _sample_cells(maps: torch.Tensor, cy: torch.Tensor, cx: torch.Tensor) -> torch.Tensor:
+    """Bilinear values of [N, h, w] cell maps at rows ``cy`` x columns ``cx`` (cell units), clamped at the
+    border -> [N, len(cy), len(cx)]. Each output depends on its own coordinates only, so a crop computed
+    from slices of cy / cx equals the same crop of the dense result exactly."""
+    n, h, w = maps.shape
+    gx = cx / max(w - 1, 1) * 2.0 - 1.0
+    gy = cy / max(h - 1, 1) * 2.0 - 1.0
+    grid = torch.stack(torch.broadcast_tensors(gx[None, :], gy[:, None]), dim=-1)  # [Ho, Wo, 2] as (x, y)
+    out = F.grid_sample(maps[:, None], grid[None].expand(n, -1, -1, -1), mode="bilinear", padding_mode="border",
+                        align_corners=True)
+    return out[:, 0]
+
+
 def _to_image_frame(maps: torch.Tensor, stride: int, model_hw: tuple[int, int], out_hw: tuple[int, int]) -> torch.Tensor:
-    """[N, Hm, Wm] stride-4 maps over the padded batch -> [N, H, W] over the original image."""
-    if maps.shape[0] == 0:  # no detections: interpolation refuses empty channel dimensions
+    """[N, Hm, Wm] stride-4 maps over the padded batch -> [N, H, W] over the original image.
+
+    One bilinear interpolation from the cell grid straight to the output pixels (at input_scale 1 this is
+    AdelaiDet's aligned bilinear upsampling; otherwise it avoids a second, resampling interpolation).
+    """
+    if maps.shape[0] == 0:
         return maps.new_zeros((0, *out_hw))
-    up = aligned_bilinear(maps[None], stride)[0, :, : model_hw[0], : model_hw[1]]
-    if tuple(model_hw) != tuple(out_hw):
-        up = F.interpolate(up[None], size=out_hw, mode="bilinear", align_corners=False)[0]
-    return up
+    cy = _cell_coords(out_hw[0], model_hw[0], stride, maps.device)
+    cx = _cell_coords(out_hw[1], model_hw[1], stride, maps.device)
+    return _sample_cells(maps, cy, cx)
+
+
+def binary_masks(raw: RawPrediction, out_hw: tuple[int, int], threshold: float = 0.5) -> np.ndarray:
+    """[H, W, N] bool (Fortran order, what pycocotools encodes) = ``_to_image_frame(...) > threshold``, exactly.
+
+    Bilinear interpolation never exceeds its four source cells, so an output pixel can pass the
+    threshold only within one cell of a cell that does: each instance is interpolated inside that
+    window only, which at 800 x 450 is tens of times cheaper than the dense masks.
+    """
+    probs = raw.mask_probs
+    n = probs.shape[0]
+    out = np.zeros((*out_hw, n), dtype=bool, order="F")
+    if n == 0:
+        return out
+    cy = _cell_coords(out_hw[0], raw.image_size[0], raw.mask_stride, probs.device)
+    cx = _cell_coords(out_hw[1], raw.image_size[1], raw.mask_stride, probs.device)
+    hot = probs > threshold  # [N, h, w]
+    rows_any, cols_any = hot.any(dim=2), hot.any(dim=1)  # [N, h], [N, w]
+    h, w = probs.shape[1:]
+    ar_h, ar_w = torch.arange(h, device=probs.device), torch.arange(w, device=probs.device)
+    # Hot window of every instance at once: first / last hot row and column (-1 / h for none).
+    r0 = torch.where(rows_any, ar_h, h).min(dim=1).values
+    r1 = torch.where(rows_any, ar_h, -1).max(dim=1).values
+    c0 = torch.where(cols_any, ar_w, w).min(dim=1).values
+    c1 = torch.where(cols_any, ar_w, -1).max(dim=1).values
+    # Output pixels whose cell coordinate lies within one cell of the window (all of them towards a
+    # border the window touches: coordinates beyond the last cell clamp onto it).
+    y0 = torch.where(r0 == 0, 0, torch.searchsorted(cy, (r0 - 1).to(cy.dtype), right=False))
+    y1 = torch.where(r1 == h - 1, len(cy), torch.searchsorted(cy, (r1 + 1).to(cy.dtype), right=True))
+    x0 = torch.where(c0 == 0, 0, torch.searchsorted(cx, (c0 - 1).to(cx.dtype), right=False))
+    x1 = torch.where(c1 == w - 1, len(cx), torch.searchsorted(cx, (c1 + 1).to(cx.dtype), right=True))
+    live = rows_any.any(dim=1)
+    for k, a, b, c, d in zip(*(t.tolist() for t in (torch.nonzero(live).flatten(), y0[live], y1[live], x0[live],
+                                                     x1[live]))):
+        if b > a and d > c:
+            out[a:b, c:d, k] = (_sample_cells(probs[k : k + 1], cy[a:b], cx[c:d])[0] > threshold).cpu().numpy()
+    return out
 
 
 def combine_scores(raw: RawPrediction, num_classes: int, out_hw: tuple[int, int]) -> torch.Tensor:
@@ -67,13 +140,17 @@ def combine_scores(raw: RawPrediction, num_classes: int, out_hw: tuple[int, int]
     return torch.cat(((1.0 - fg).clamp(min=0.0) / denom, per_class / denom), dim=0)
 
 
-def raw_to_outputs(raw: RawPrediction, out_hw: tuple[int, int]) -> Instances:
-    """Rescale a prediction from the model frame to an image of size out_hw."""
+def raw_to_outputs(raw: RawPrediction, out_hw: tuple[int, int], with_masks: bool = True) -> Instances:
+    """Rescale a prediction from the model frame to an image of size out_hw (masks left empty [N, 0, 0]
+    when ``with_masks`` is False)."""
     sy = out_hw[0] / raw.image_size[0]
     sx = out_hw[1] / raw.image_size[1]
     scale = raw.detections.boxes.new_tensor([sx, sy, sx, sy])
     boxes = (raw.detections.boxes + 0.5) * scale - 0.5  # pixel centres at integers (seg2d.layers)
-    masks = _to_image_frame(raw.mask_probs, raw.mask_stride, raw.image_size, out_hw)
+    if with_masks:
+        masks = _to_image_frame(raw.mask_probs, raw.mask_stride, raw.image_size, out_hw)
+    else:
+        masks = raw.mask_probs.new_zeros((len(raw.detections.scores), 0, 0))
     return Instances(boxes, raw.detections.scores, raw.detections.classes, masks)
 
 
@@ -131,6 +208,17 @@ class SegmenterScoreSource:
             chunk = images[i : i + self.batch_size]
             for raw, im in zip(predict(self.model, chunk, self.input_scale), chunk):
                 out.append(raw_to_outputs(raw, im.shape[:2]))
+        return out
+
+    def binary_instances(self, images: Sequence[np.ndarray], threshold: float = 0.5) -> list["BinaryInstances"]:
+        """Instances with binary masks (probability > threshold), [H, W, N] bool, computed window-wise."""
+        out: list[BinaryInstances] = []
+        for i in range(0, len(images), self.batch_size):
+            chunk = images[i : i + self.batch_size]
+            for raw, im in zip(predict(self.model, chunk, self.input_scale), chunk):
+                inst = raw_to_outputs(raw, im.shape[:2], with_masks=False)
+                out.append(BinaryInstances(inst.boxes, inst.scores, inst.classes,
+                                           binary_masks(raw, im.shape[:2], threshold)))
         return out
 
     def score_maps(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
