@@ -53,9 +53,14 @@ def main(argv=None) -> int:
     ap.add_argument("--version", required=True)
     ap.add_argument("--splits", nargs="+", required=True)
     ap.add_argument("--out", required=True)
+    ap.add_argument("--need-masks", action="store_true", help="fail unless ground-truth 2D masks exist (oracle row)")
     args = ap.parse_args(argv)
     try:
         summary = check(args.data, args.version, args.splits)
+        if args.need_masks and not summary["masks"]:
+            raise DataError(masks_path(args.data, args.version), "masks",
+                            "the oracle row paints with ground-truth 2D masks, and this dataset has none: "
+                            "add them (docs/REAL_NUSCENES.md) or drop 'oracle' from rows")
     except DataError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

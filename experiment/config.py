@@ -9,16 +9,17 @@ from scenes.config import ConfigError, load_config, require
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
-# Table rows (paper Table 3) and what each needs. "lwsis_no_occlusion" measures the occlusion filter.
-ROWS = ("raw", "boxinst", "lwsis", "oracle", "lwsis_no_occlusion")
+# Table rows (paper Table 3) and what each needs. Painting follows configs/painting (classic PointPainting,
+# no occlusion filter); "lwsis_occlusion" repaints with the z-buffer occlusion filter on, to measure it.
+ROWS = ("raw", "boxinst", "lwsis", "oracle", "lwsis_occlusion")
 ROW_TITLES = {
     "raw": "CenterPoint (raw)",
     "boxinst": "Painted with BoxInst",
     "lwsis": "Painted with LWSIS",
     "oracle": "Painted with GT masks (oracle)",
-    "lwsis_no_occlusion": "Painted with LWSIS, no occlusion filter",
+    "lwsis_occlusion": "Painted with LWSIS + occlusion filter",
 }
-SEG_ROWS = {"boxinst": "boxinst", "lwsis": "lwsis", "lwsis_no_occlusion": "lwsis"}
+SEG_ROWS = {"boxinst": "boxinst", "lwsis": "lwsis", "lwsis_occlusion": "lwsis"}
 
 
 def repo_path(p: str) -> Path:

@@ -14,7 +14,7 @@ from scenes.classes import DETECTION_CLASSES  # noqa: E402
 from scenes.geometry import bev_corners, invert_rigid, quaternion_yaw  # noqa: E402
 
 ROW_COLOURS = {"raw": "#7f7f7f", "boxinst": "#1f77b4", "lwsis": "#d62728", "oracle": "#2ca02c",
-               "lwsis_no_occlusion": "#ff7f0e"}
+               "lwsis_occlusion": "#ff7f0e"}
 
 
 def ap_bars(collected: dict, path: Path) -> Path:

@@ -14,6 +14,8 @@ import yaml
 
 from experiment.config import SEG_ROWS, ExperimentConfig, repo_path
 from experiment.stages import Stage, run_command
+from scenes.fileio import atomic_write_json
+from scenes.masks import masks_path
 
 SCRIPTS = repo_path("scripts")
 PY = sys.executable
@@ -88,8 +90,9 @@ class Recipe:
             if d.world:
                 run_command([PY, SCRIPTS / "make_synthetic.py", "--config", repo_path(d.world), "--seed", str(d.world_seed),
                              "--out", self.dataroot, "--workers", str(d.world_workers)], f / "log.txt", "data")
+            need_masks = ["--need-masks"] if "oracle" in self.cfg.rows else []
             run_command([PY, "-m", "experiment.check_data", *self._data_args(), "--splits", d.train_split, d.val_split,
-                         "--out", f / "data.json"], f / "log.txt", "data")
+                         "--out", f / "data.json", *need_masks], f / "log.txt", "data")
         key = {"data": self.data_key, "splits": [d.train_split, d.val_split]}
         self._keys["data"] = key
         return Stage("data", folder, key, run, {"summary": str(folder / "data.json")})
@@ -107,6 +110,10 @@ class Recipe:
             run_command([PY, SCRIPTS / "train_seg2d.py", "--config", config, *self._data_args(), "--split", d.train_split,
                          "--out", train, "--seed", str(seed), "--device", self.cfg.device, *threads, *sets, *again],
                         f / "log.txt", f"seg2d {variant} seed {seed}")
+            if not masks_path(self.dataroot, d.version).is_file():
+                # Real nuScenes ships no 2D masks: mask AP cannot be measured, and the report says so.
+                atomic_write_json(f / "eval" / "skipped.json", {"reason": f"no {masks_path(self.dataroot, d.version)}"})
+                return
             run_command([PY, SCRIPTS / "eval_seg2d.py", "--ckpt", train / "model_final.pt", *self._data_args(),
                          "--split", d.val_split, "--out", f / "eval", "--every", str(s.eval_every),
                          "--device", self.cfg.device, *threads], f / "log.txt", f"seg2d eval {variant} seed {seed}")
@@ -127,7 +134,7 @@ class Recipe:
             ckpt = self.layout.seg2d(seg, seed) / "train" / "model_final.pt"
             src_args = ["--seg", str(ckpt), "--seg-input-scale", str(p.seg_input_scale)]
             src_key = {"seg2d": self._keys[f"seg2d/{seg}/{seed}"], "input_scale": p.seg_input_scale}
-        sets = list(p.overrides) + (["occlusion.enabled=false"] if row == "lwsis_no_occlusion" else [])
+        sets = list(p.overrides) + (["occlusion.enabled=true"] if row == "lwsis_occlusion" else [])
 
         def run(f: Path, resume: bool) -> None:
             for split in (d.train_split, d.val_split):

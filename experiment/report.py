@@ -43,15 +43,18 @@ def collect(cfg: ExperimentConfig, layout: Layout) -> dict[str, Any]:
     delta = None
     if "lwsis" in rows:
         delta = {c: rows["lwsis"]["columns"][c]["mean"] - rows["raw"]["columns"][c]["mean"] for c in COLUMNS}
-    seg = None
+    seg, seg_skipped = None, None
     runs = [layout.seg2d(v, s) / "eval" for v in cfg.seg2d.variants for s in cfg.seeds]
     if all((r / "metrics.json").is_file() for r in runs):
         from seg2d.ablation import ablation_table
         seg = ablation_table(runs)
-    elif any((r / "metrics.json").is_file() for r in runs):
+    elif all((r / "skipped.json").is_file() for r in runs):
+        seg_skipped = read_json(runs[0] / "skipped.json", "seg2d eval")["reason"]
+    else:
         missing = [str(r) for r in runs if not (r / "metrics.json").is_file()]
-        raise DataError(missing[0], "metrics.json", "some seg2d runs were evaluated and others not")
-    return {"rows": rows, "delta_lwsis_minus_raw": delta, "seg2d": seg, "columns": list(COLUMNS)}
+        raise DataError(missing[0], "metrics.json", "a seg2d run has no evaluation")
+    return {"rows": rows, "delta_lwsis_minus_raw": delta, "seg2d": seg, "seg2d_not_evaluated": seg_skipped,
+            "columns": list(COLUMNS)}
 
 
 def _cell(stat: dict, seeds: int) -> str:

@@ -111,6 +111,8 @@ def render_markdown(cfg: ExperimentConfig, report: dict) -> str:
     if t3["seg2d"] is not None:
         from seg2d.ablation import markdown_table
         lines += ["## Weak segmenters (COCO mask AP on the validation masks, %)", "", markdown_table(t3["seg2d"]), ""]
+    elif t3.get("seg2d_not_evaluated"):
+        lines += ["## Weak segmenters", "", f"Mask AP not measured: {t3['seg2d_not_evaluated']}.", ""]
     lines += ["## Figures", ""] + [f"![{k}]({v})" for k, v in report["figures"].items()] + [""]
     lines += ["## Provenance", "", "| stage | wall time (s) | attempts |", "|---|---|---|"]
     lines += [f"| {name} | {s['wall_s']:.0f} | {s['attempts']} |" for name, s in prov["stages"].items()]

@@ -33,8 +33,15 @@ def _attribute_for(category: str, rng) -> list[str]:
 
 def write_fixture_dataset(root: str | Path, version: str = "v1.0-fixture", seed: int = 0, scenes: int = 2,
                           samples_per_scene: int = 3, sweeps_between: int = 9, points_per_sweep: int = 2000,
-                          image_size: tuple[int, int] = (160, 90), objects: int = 12) -> Path:
-    """Write the fixture under ``root``; returns ``root``. Splits ``fixture_train``/``fixture_val``."""
+                          image_size: tuple[int, int] = (160, 90), objects: int = 12,
+                          scene_names: list[str] | None = None) -> Path:
+    """Write the fixture under ``root``; returns ``root``. Splits ``fixture_train``/``fixture_val``.
+
+    ``scene_names`` (one per scene) lets a fixture stand in for real data under the official splits, e.g.
+    a scene of ``mini_train`` and one of ``mini_val``.
+    """
+    if scene_names is not None and len(scene_names) != scenes:
+        raise ValueError(f"scene_names needs {scenes} names, got {len(scene_names)}")
     rng = np.random.default_rng(seed)
     root = Path(root)
     w = NuScenesWriter(root, version)
@@ -49,7 +56,7 @@ def write_fixture_dataset(root: str | Path, version: str = "v1.0-fixture", seed:
     w.add_map("maps/fixture.png", [log])
     names = []
     for s in range(scenes):
-        name = f"fixture-{s:04d}"
+        name = scene_names[s] if scene_names is not None else f"fixture-{s:04d}"
         names.append(name)
         _write_scene(w, rng, name, log, lidar_cs, cam_cs, rig, samples_per_scene, sweeps_between,
                      points_per_sweep, image_size, objects, t0=1_600_000_000_000_000 + s * 100_000_000)

@@ -1,0 +1,54 @@
+"""Experiment configs: every preset loads, bad recipes fail with the key named, real-data presets run their
+first stage on a fixture in the real schema."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from experiment.config import ConfigError, load_experiment
+from experiment.run import run_experiment
+from scenes.fixtures import write_fixture_dataset
+from scenes.splits import official_splits
+
+PRESETS = sorted((Path(__file__).resolve().parents[2] / "configs" / "experiment").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", PRESETS, ids=lambda p: p.stem)
+def test_presets_load(path):
+    cfg = load_experiment(path, ["data.dataroot=/somewhere"] if path.stem.startswith("nuscenes") else [])
+    assert cfg.name == path.stem and "raw" in cfg.rows
+
+
+@pytest.mark.parametrize("override,key", [
+    ("rows=[raw, lwsis_typo]", "rows"),
+    ("rows=[lwsis]", "rows"),
+    ("seg2d.variants=[boxinst]", "rows"),            # the lwsis row needs the lwsis segmenter
+    ("data.val_split=synthetic_train", "data.val_split"),
+    ("seeds=[0, 0]", "seeds"),
+])
+def test_bad_recipes_name_the_key(override, key):
+    with pytest.raises(ConfigError) as e:
+        load_experiment("configs/experiment/tiny.yaml", [override])
+    assert e.value.key == key
+
+
+@pytest.mark.parametrize("preset,train,val", [("nuscenes-mini", "mini_train", "mini_val"),
+                                              ("nuscenes-trainval", "train", "val")])
+def test_real_data_presets_run_their_first_stage(tmp_path, preset, train, val):
+    splits = official_splits()
+    root = write_fixture_dataset(tmp_path / "nuscenes", version=load_experiment(
+        f"configs/experiment/{preset}.yaml", ["data.dataroot=x"]).data.version, scenes=2, samples_per_scene=2,
+        points_per_sweep=500, scene_names=[splits[train][0], splits[val][0]])
+    cfg = load_experiment(f"configs/experiment/{preset}.yaml", [f"data.dataroot={root}"])
+    run_experiment(cfg, tmp_path / "run", until="data", log=lambda m: None)
+    data = json.loads((tmp_path / "run" / "stages" / "data" / "data.json").read_text())
+    assert data["splits"][train]["samples"] == 2 and data["splits"][val]["scenes"] == 1
+    assert not data["masks"]
+    # the oracle row needs 2D masks, which this dataset lacks: the first stage says so
+    with pytest.raises(Exception, match="failed"):
+        run_experiment(load_experiment(f"configs/experiment/{preset}.yaml",
+                                       [f"data.dataroot={root}", "rows=[raw, oracle]"]),
+                       tmp_path / "run2", until="data", log=lambda m: None)
+    assert "ground-truth 2D masks" in (tmp_path / "run2" / "stages" / "data" / "log.txt").read_text()

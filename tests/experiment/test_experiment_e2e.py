@@ -1,0 +1,106 @@
+"""The recipe end to end on the tiny world: the report's structure, every number computed, and an exact
+resume after the recipe is killed during detector training."""
+from __future__ import annotations
+
+import json
+import math
+import re
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from experiment.config import load_experiment
+from experiment.run import run_experiment
+
+REPO = Path(__file__).resolve().parents[2]
+CONFIG = REPO / "configs" / "experiment" / "tiny.yaml"
+# Two detector epochs so that a kill can land between the first checkpoint and the end.
+OVERRIDES = ["det3d.overrides=[train.epochs=2, train.batch_size=1]"]
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("exp") / "tiny"
+    cfg = load_experiment(CONFIG, OVERRIDES)
+    run_experiment(cfg, out, log=lambda m: None)
+    return out
+
+
+def _numbers(obj):
+    if isinstance(obj, dict):
+        for v in obj.values():
+            yield from _numbers(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _numbers(v)
+    elif isinstance(obj, (int, float)) and not isinstance(obj, bool):
+        yield obj
+
+
+def test_report_structure_and_every_number_computed(tiny_run):
+    report = json.loads((tiny_run / "report.json").read_text())
+    t3 = report["table3"]
+    assert list(t3["rows"]) == ["raw", "boxinst", "lwsis", "oracle"]
+    for row in t3["rows"].values():
+        assert set(row["columns"]) == set(t3["columns"]) and len(t3["columns"]) == 12
+        for stat in row["columns"].values():
+            assert len(stat["values"]) == 1 and all(math.isfinite(v) and 0 <= v <= 100 for v in stat["values"])
+    # each cell equals what the detector run's own metrics file says
+    for row, folder in (("raw", "raw_s0"), ("lwsis", "lwsis_s0")):
+        m = json.loads((tiny_run / "det3d" / folder / "metrics_synthetic_val.json").read_text())
+        assert t3["rows"][row]["columns"]["mAP"]["mean"] == pytest.approx(100 * m["mean_ap"])
+        assert t3["rows"][row]["columns"]["car"]["mean"] == pytest.approx(100 * m["mean_dist_aps"]["car"])
+    d = t3["delta_lwsis_minus_raw"]
+    assert d["NDS"] == pytest.approx(t3["rows"]["lwsis"]["columns"]["NDS"]["mean"] - t3["rows"]["raw"]["columns"]["NDS"]["mean"])
+    assert [r["variant"] for r in t3["seg2d"]["rows"]] == ["boxinst", "lwsis"]
+    assert all(math.isfinite(x) for x in _numbers(report))
+    md = (tiny_run / "report.md").read_text()
+    assert "Painted with LWSIS" in md and "Δ (LWSIS − raw)" in md and "mask AP" in md
+    assert not re.search(r"\b(TODO|TBD|nan|NaN|None|inf)\b", md)
+    for rel in report["figures"].values():
+        png = tiny_run / rel
+        assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
+    prov = report["provenance"]
+    assert len(prov["git"]["commit"]) == 40 and prov["seeds"] == [0] and prov["machine"]["cpu_count"] >= 1
+    assert set(prov["stages"]) >= {"data", "seg2d lwsis seed 0", "paint oracle", "det3d raw seed 0"}
+    assert all(s["wall_s"] >= 0 for s in prov["stages"].values())
+
+
+def test_rerun_skips_every_stage(tiny_run):
+    logs = []
+    records = run_experiment(load_experiment(CONFIG, OVERRIDES), tiny_run, log=logs.append)
+    assert records and all(r["skipped"] for r in records.values())
+
+
+def test_killed_during_detector_training_resumes_to_the_same_report(tiny_run, tmp_path):
+    out = tmp_path / "tiny"
+    out.mkdir()
+    # The stages before det3d are reused (their DONE records match this configuration).
+    for part in ("world", "stages", "seg2d", "painted"):
+        shutil.copytree(tiny_run / part, out / part, symlinks=True)
+    cmd = [sys.executable, str(REPO / "scripts" / "run_experiment.py"), "--config", str(CONFIG), "--out", str(out),
+           *[a for o in OVERRIDES for a in ("--set", o)]]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    ckpt = out / "det3d" / "raw_s0" / "checkpoint.pt"
+    deadline = time.time() + 600
+    while not ckpt.exists() and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.2)
+    assert proc.poll() is None, "the recipe finished before it could be killed"
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not (out / "report.json").exists() and not (out / "det3d" / "raw_s0" / "DONE.json").exists()
+    run_experiment(load_experiment(CONFIG, OVERRIDES), out, log=lambda m: None)
+    started = json.loads((out / "det3d" / "raw_s0" / "STARTED.json").read_text())
+    assert started["attempts"] == 2
+    a = json.loads((tiny_run / "report.json").read_text())["table3"]
+    b = json.loads((out / "report.json").read_text())["table3"]
+    assert a["rows"] == b["rows"] and a["delta_lwsis_minus_raw"] == b["delta_lwsis_minus_raw"]
+    assert a["seg2d"]["rows"] == b["seg2d"]["rows"]
