@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable
 
+import numba
 import numpy as np
 
 from det3d.nms import bev_intersections
@@ -143,6 +144,31 @@ def sample_ground_truth(points: np.ndarray, boxes: Boxes3D, db: GTDatabase, coun
     if not accepted.any():
         return points, boxes
     acc = cb[accepted]
-    inside = points_in_boxes(points[:, :3], acc.centers, acc.sizes, acc.yaws).any(axis=1)
+    inside = points_in_any_box(points, acc)
     new_points = np.concatenate([points[~inside], db.object_points(cand[accepted]).astype(points.dtype)])
     return new_points, Boxes3D.concat([boxes, acc])
+
+
+@numba.njit(cache=True)
+def _inside_any_kernel(points, centers, half_lwh, cos_y, sin_y, radius2, out):
+    for i in range(points.shape[0]):
+        for j in range(centers.shape[0]):
+            dx = points[i, 0] - centers[j, 0]
+            dy = points[i, 1] - centers[j, 1]
+            if dx * dx + dy * dy > radius2[j] or abs(points[i, 2] - centers[j, 2]) > half_lwh[j, 2]:
+                continue
+            if abs(dx * cos_y[j] + dy * sin_y[j]) <= half_lwh[j, 0] and abs(-dx * sin_y[j] + dy * cos_y[j]) <= half_lwh[j, 1]:
+                out[i] = True
+                break
+
+
+def points_in_any_box(points: np.ndarray, boxes: Boxes3D) -> np.ndarray:
+    """[N] bool, ``scenes.geometry.points_in_boxes(...).any(axis=1)`` without the [N, M] matrix (the same
+    test, in float64 on the points as given): the matrix and its reduction cost ~60 ms per 10-sweep cloud."""
+    half = np.ascontiguousarray(boxes.sizes[:, [1, 0, 2]] / 2)
+    out = np.zeros(len(points), np.bool_)
+    if len(points) and len(boxes):
+        _inside_any_kernel(np.ascontiguousarray(points), np.ascontiguousarray(boxes.centers), half,
+                           np.cos(boxes.yaws), np.sin(boxes.yaws),
+                           (half[:, 0] ** 2 + half[:, 1] ** 2) * (1 + 1e-9), out)
+    return out

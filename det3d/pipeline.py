@@ -117,6 +117,10 @@ def prepare_gt_database(cfg: DetectorConfig, reader: NuScenesReader, painted: Pa
                     token, points, boxes, _ = plain.load(i)
                     yield token, points, training_boxes(boxes)
             build_database(samples(), cfg.augment.db_min_points).save(folder, {"key": key, **fingerprint})
+    else:
+        # poll instead of a collective: building trainval's database outlasts the process group's timeout
+        while (GTDatabase.read_meta(folder) or {}).get("key") != key:
+            time.sleep(2.0)
     barrier()
     return GTDatabase.load(folder)
 

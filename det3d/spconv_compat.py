@@ -20,6 +20,7 @@ importing this module installs the CPU shim, so no other file has to know about 
 from __future__ import annotations
 
 import functools
+import warnings
 
 import torch
 import spconv.pytorch as spconv
@@ -28,6 +29,9 @@ import spconv.pytorch.hash as _hash
 import spconv.pytorch.ops as _ops
 
 _PATCHED = False
+# spconv 2.3.8 indexes with a list in SparseConvTensor.dense(); torch warns on every call (harmless here)
+warnings.filterwarnings("ignore", message="Using a non-tuple sequence for multidimensional indexing",
+                        category=UserWarning, module="spconv")
 
 
 def _cpu_stream() -> int:

@@ -9,7 +9,7 @@ points:
 voxel:
   point_range: [-50.0, -50.0, -5.0, 50.0, 50.0, 3.0]
   voxel_size: [0.25, 0.25, 8.0]
-  max_points_per_voxel: 10
+  max_points_per_voxel: 1000     # effectively dynamic voxelization: the mean of every point, no shuffle needed
   max_voxels_train: 60000
   max_voxels_eval: 60000
 backbone:
@@ -40,6 +40,7 @@ augment:
   rotation: [-0.7853981633974483, 0.7853981633974483]
   scale: [0.95, 1.05]
   translation_std: 0.5
+  shuffle_points: false         # (hard voxelization's random subset is moot without a cap)
 train:
   epochs: 8
   batch_size: 4

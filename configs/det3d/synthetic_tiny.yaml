@@ -7,7 +7,7 @@ points:
 voxel:
   point_range: [-50.0, -50.0, -5.0, 50.0, 50.0, 3.0]
   voxel_size: [0.25, 0.25, 8.0]
-  max_points_per_voxel: 10
+  max_points_per_voxel: 1000     # effectively dynamic voxelization: the mean of every point, no shuffle needed
   max_voxels_train: 60000
   max_voxels_eval: 60000
 backbone:
@@ -33,6 +33,7 @@ augment:
   rotation: [0.0, 0.0]
   scale: [1.0, 1.0]
   translation_std: 0.0
+  shuffle_points: false
 train:
   epochs: 30
   batch_size: 1

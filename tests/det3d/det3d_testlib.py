@@ -76,8 +76,11 @@ class InTestPaintedStore:
 
 
 def paint_by_boxes(points: np.ndarray, boxes: Boxes3D) -> np.ndarray:
-    inside = points_in_boxes(points[:, :3], boxes.centers, boxes.sizes, boxes.yaws)   # [N, M]
     scores = np.zeros((len(points), 1 + NUM_CLASSES), np.float32)
+    if not len(boxes):
+        scores[:, 0] = 1.0
+        return np.concatenate([points, scores], axis=1).astype(np.float32)
+    inside = points_in_boxes(points[:, :3], boxes.centers, boxes.sizes, boxes.yaws)   # [N, M]
     hit = inside.any(axis=1)
     scores[~hit, 0] = 1.0
     scores[np.flatnonzero(hit), 1 + boxes.labels[inside[hit].argmax(axis=1)]] = 1.0

@@ -96,3 +96,14 @@ def test_a_colliding_candidate_is_rejected():
     out_pts, out_boxes = sample_ground_truth(pts, boxes, only_own, (20,) * 10, rng)
     assert len(out_boxes) == len(boxes)
     np.testing.assert_array_equal(out_pts, pts)
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2 ** 31))
+def test_points_in_any_box_matches_points_in_boxes(seed):
+    from det3d.gt_sampling import points_in_any_box
+    rng = np.random.default_rng(seed)
+    _, pts, boxes = _painted_sample(rng, int(rng.integers(0, 12)))
+    ref = points_in_boxes(pts[:, :3], boxes.centers, boxes.sizes, boxes.yaws).any(axis=1) if len(boxes) \
+        else np.zeros(len(pts), bool)
+    np.testing.assert_array_equal(points_in_any_box(pts, boxes), ref)
