@@ -2,7 +2,7 @@
 variant: boxinst_gcr_img
 num_classes: 10
 # Light defaults that train from scratch on CPU (the benchmark world in <= 12 min on 2 cores: docs/BENCHMARKS.md).
-backbone: {depth: 18, width: 32, norm: gn, pretrained: null}
+backbone: {depth: 10, width: 32, norm: gn, pretrained: null}
 fpn: {channels: 64, top_level: 5}
 fcos:
   num_convs: 2
@@ -18,8 +18,8 @@ condinst:
   head_channels: 8
   head_layers: 3
   max_proposals_per_image: 64
-# LWSIS released: pairwise warm-up 1k of 10k iterations (BoxInst: 10k of 90k); here 100 of 1000.
-boxinst: {pairwise_size: 3, pairwise_dilation: 2, color_thresh: 0.3, warmup_iters: 100}
+# LWSIS released: pairwise warm-up 1k of 10k iterations (BoxInst: 10k of 90k); here 200 of 2000.
+boxinst: {pairwise_size: 3, pairwise_dilation: 2, color_thresh: 0.3, warmup_iters: 200}
 # GCR on one cue. The paper's combined rule cannot fire on the image cue alone (0.15 * cos <= 0.15 < 0.3),
 # so single-cue variants use the released code's per-cue thresholds: image > 0.30 (weight 0.15),
 # geometry >= 0.5 (weight 0.2).
@@ -30,7 +30,7 @@ gcr:
   tau_img: 0.3
   tau_geo: 0.5
   loss_weight: 1.0
-  warmup_iters: 100
+  warmup_iters: 200
   max_inside: 100
   max_outside: 100
 # Training schedule (seg2d.train_config.TrainConfig). The same for every variant: the ablation changes
@@ -38,17 +38,17 @@ gcr:
 # benchmark world in <= 12 min on the shared 2-core machine; the loss warm-ups keep LWSIS's released
 # ratio (1k of 10k iterations).
 train:
-  iterations: 1000
+  iterations: 2000
   batch_size: 2
-  image_scale: 0.5        # 800x450 benchmark images -> 400x225 model input
+  image_scale: 0.4        # 800x450 benchmark images -> 320x180 model input
   optimizer: adamw
   lr: 0.001
   weight_decay: 0.0001
   schedule: cosine
-  warmup_iters: 50
+  warmup_iters: 100
   grad_clip: 0.0
   hflip_prob: 0.5
-  checkpoint_interval: 250
+  checkpoint_interval: 500
   log_interval: 10
   seed: 0
 # Weak labels (seg2d.train_config.DataConfig): 2D boxes are the projected 3D boxes with edges clipped at

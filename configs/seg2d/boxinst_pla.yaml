@@ -2,7 +2,7 @@
 variant: boxinst_pla
 num_classes: 10
 # Light defaults that train from scratch on CPU (the benchmark world in <= 12 min on 2 cores: docs/BENCHMARKS.md).
-backbone: {depth: 18, width: 32, norm: gn, pretrained: null}
+backbone: {depth: 10, width: 32, norm: gn, pretrained: null}
 fpn: {channels: 64, top_level: 5}
 fcos:
   num_convs: 2
@@ -18,8 +18,8 @@ condinst:
   head_channels: 8
   head_layers: 3
   max_proposals_per_image: 64
-# LWSIS released: pairwise warm-up 1k of 10k iterations (BoxInst: 10k of 90k); here 100 of 1000.
-boxinst: {pairwise_size: 3, pairwise_dilation: 2, color_thresh: 0.3, warmup_iters: 100}
+# LWSIS released: pairwise warm-up 1k of 10k iterations (BoxInst: 10k of 90k); here 200 of 2000.
+boxinst: {pairwise_size: 3, pairwise_dilation: 2, color_thresh: 0.3, warmup_iters: 200}
 # PLA: released-code window (30 px, steps 10/5, skip top 200 of 900 rows; scaled to the image height),
 # 100 points stored per instance and 20 drawn per iteration, point loss weight 0.1, warmed up;
 # label propagation (paper Eq. 6) is ours, the released code lacks it.
@@ -34,7 +34,7 @@ pla:
   store_points: 100
   train_points: 20
   loss_weight: 0.1
-  warmup_iters: 100
+  warmup_iters: 200
   propagate: true
   propagation_tau: 0.9
   propagation_radius: 1
@@ -43,17 +43,17 @@ pla:
 # benchmark world in <= 12 min on the shared 2-core machine; the loss warm-ups keep LWSIS's released
 # ratio (1k of 10k iterations).
 train:
-  iterations: 1000
+  iterations: 2000
   batch_size: 2
-  image_scale: 0.5        # 800x450 benchmark images -> 400x225 model input
+  image_scale: 0.4        # 800x450 benchmark images -> 320x180 model input
   optimizer: adamw
   lr: 0.001
   weight_decay: 0.0001
   schedule: cosine
-  warmup_iters: 50
+  warmup_iters: 100
   grad_clip: 0.0
   hflip_prob: 0.5
-  checkpoint_interval: 250
+  checkpoint_interval: 500
   log_interval: 10
   seed: 0
 # Weak labels (seg2d.train_config.DataConfig): 2D boxes are the projected 3D boxes with edges clipped at
