@@ -23,6 +23,7 @@ from typing import Sequence
 
 import cv2
 import numpy as np
+import torch
 
 from scenes.box2d import boxes_to_image
 from scenes.geometry import intrinsic_to_4x4, points_in_boxes, project_points
@@ -30,7 +31,7 @@ from scenes.structures import Sample
 
 from .config import Seg2DConfig
 from .pla import pla_labels
-from .targets import ImageTargets
+from .targets import ImageTargets, batch_images
 
 __all__ = ["DataSource", "TrainImage", "collate", "image_rng", "prepare_sample", "scaled_intrinsic"]
 
@@ -78,9 +79,7 @@ class TrainImage:
 
     def targets(self) -> ImageTargets:
         """The model-side targets (torch tensors on the CPU; ``.to(device)`` moves them)."""
-        import torch
-
-        def t(a: np.ndarray, dtype) -> "torch.Tensor":
+        def t(a: np.ndarray, dtype) -> torch.Tensor:
             return torch.from_numpy(np.ascontiguousarray(a, dtype=dtype))
 
         return ImageTargets(boxes=t(self.boxes, np.float32).reshape(-1, 4), labels=t(self.labels, np.int64),
@@ -157,8 +156,6 @@ def prepare_sample(sample: Sample, cfg: Seg2DConfig) -> list[TrainImage]:
 
 def collate(items: Sequence[TrainImage], flips: Sequence[bool] | None = None):
     """(padded [B, 3, H, W] float batch, sizes, [ImageTargets]) of items, mirrored where ``flips`` says."""
-    from .targets import batch_images
-
     flips = flips if flips is not None else [False] * len(items)
     items = [it.flipped() if f else it for it, f in zip(items, flips)]
     images, sizes = batch_images([it.image for it in items])

@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import json
 import math
-import platform
 import os
+import platform
 import time
 from pathlib import Path
 
