@@ -104,6 +104,9 @@ def main(argv=None) -> int:
     ap.add_argument("--loader-steps", type=int, default=12, help="steps timed through the real DataLoader")
     ap.add_argument("--train-samples", type=int, default=480, help="for the full-run projection")
     ap.add_argument("--val-samples", type=int, default=160, help="for the full-run projection")
+    ap.add_argument("--checkpoint", help="time inference with this trained model (model.pt); default: the model "
+                                         "trained for the few benchmark steps, whose many low-score candidates "
+                                         "make decoding slower than a trained model's")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--json", help="also write the numbers here")
     args = ap.parse_args(argv)
@@ -158,6 +161,13 @@ def main(argv=None) -> int:
         epoch += 1
     loader_sps = (done - 1) * sampler.batch / (time.perf_counter() - t0)
 
+    if args.checkpoint:
+        from det3d.pipeline import load_model
+        model = load_model(args.checkpoint)
+        if model.cfg.points.channels != cfg.points.channels:
+            raise SystemExit(f"{args.checkpoint}: trained on {model.cfg.points.channels}-channel points, the config has "
+                             f"{cfg.points.channels}")
+        cfg = model.cfg
     model.eval()
     evald = DetectionDataset(reader, cfg, train=False, painted=painted)
     frames = [collate([evald[i % len(reader)]]) for i in range(12)]
@@ -166,10 +176,10 @@ def main(argv=None) -> int:
         infer_s = timed(lambda: [model.predict(f) for f in frames], 2)[0] / len(frames)
         net_s = timed(lambda: [model(f.features, f.coords, 1) for f in frames], 2)[0] / len(frames)
     prep_s = timed(lambda: [evald[i % len(reader)] for i in range(len(frames))], 2)[0] / len(frames)
-    epochs = cfg.train.epochs
+    epochs = load_detector_config(args.config, args.set).train.epochs
     projected = epochs * args.train_samples / loader_sps + args.val_samples * (infer_s + prep_s)
     out = {
-        "config": args.config, "overrides": args.set, "threads": threads, "workers": cfg.train.num_workers,
+        "config": args.config, "overrides": args.set, "checkpoint": args.checkpoint, "threads": threads, "workers": cfg.train.num_workers,
         "voxels_per_sample": float(np.mean([len(e.voxels) for e in examples])),
         "points_per_sample": float(np.mean([e.num_points for e in examples])),
         "load_ms_per_sample": load_ms, "data_pipeline_ms_per_sample": data_ms,

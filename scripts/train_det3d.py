@@ -57,9 +57,11 @@ def main(argv=None) -> int:
         if device.startswith("cuda"):
             torch.cuda.set_device(device)
         train = DataSpec(args.data, args.version, args.train_split, args.painted)
+        t_train = time.perf_counter()
         result = train_detector(cfg, train, args.out, device, dist_info, args.resume, args.stop_after_epoch, args.gt_db,
                                 args.threads)
-        info = {"config": args.config, "overrides": args.set, "seed": cfg.train.seed, "world_size": dist_info.world_size,
+        info = {"prepare_wall_s": round(time.perf_counter() - t_train - result.wall_s, 2),  # GT database, readers
+                "config": args.config, "overrides": args.set, "seed": cfg.train.seed, "world_size": dist_info.world_size,
                 "device": args.device, "epochs_done": result.epochs_done, "steps": result.steps,
                 "train_wall_s": round(result.wall_s, 2)}
         if dist_info.is_main and result.finished and not args.no_eval:
