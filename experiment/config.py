@@ -66,12 +66,13 @@ class PaintStageConfig:
     overrides: tuple[str, ...] = ()
     nsweeps: int = 10
     workers: int = 0
-    seg_input_scale: float = 1.0
+    seg_input_scale: float | None = None    # None: each checkpoint's own train.image_scale
     oracle_stride: int = 1
 
     def __post_init__(self):
         require(self.nsweeps >= 1, "nsweeps", "must be >= 1")
-        require(0 < self.seg_input_scale <= 1, "seg_input_scale", "must lie in (0, 1]")
+        require(self.seg_input_scale is None or 0 < self.seg_input_scale <= 1, "seg_input_scale",
+                "must be null or lie in (0, 1]")
 
 
 @dataclass(frozen=True)

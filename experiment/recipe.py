@@ -132,7 +132,9 @@ class Recipe:
             src_args, src_key = ["--oracle", "--oracle-stride", str(p.oracle_stride)], {"oracle": p.oracle_stride}
         else:
             ckpt = self.layout.seg2d(seg, seed) / "train" / "model_final.pt"
-            src_args = ["--seg", str(ckpt), "--seg-input-scale", str(p.seg_input_scale)]
+            src_args = ["--seg", str(ckpt)]
+            if p.seg_input_scale is not None:
+                src_args += ["--seg-input-scale", str(p.seg_input_scale)]
             src_key = {"seg2d": self._keys[f"seg2d/{seg}/{seed}"], "input_scale": p.seg_input_scale}
         sets = list(p.overrides) + (["occlusion.enabled=true"] if row == "lwsis_occlusion" else [])
 

@@ -42,13 +42,13 @@ class Seg2DSource:
     """painting's ScoreSource over seg2d's image-based ScoreMapSource (seg2d.score_source): this adapter lives
     in scripts/ because painting must not import seg2d or torch."""
 
-    def __init__(self, checkpoint: str | Path, input_scale: float = 1.0, device: str = "cpu"):
+    def __init__(self, checkpoint: str | Path, input_scale: float | None = None, device: str = "cpu"):
         from seg2d.inference import SegmenterScoreSource
         self.checkpoint = Path(checkpoint)
         if not self.checkpoint.is_file():
             raise DataError(self.checkpoint, "--seg", "checkpoint not found")
-        self.input_scale = float(input_scale)
         self.seg = SegmenterScoreSource.from_checkpoint(self.checkpoint, input_scale=input_scale, device=device)
+        self.input_scale = self.seg.input_scale
         self._sha = file_sha256(self.checkpoint)
 
     def describe(self) -> dict[str, Any]:
@@ -109,7 +109,8 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=str(DEFAULT_CONFIG), help="painting YAML (policy, occlusion)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
     ap.add_argument("--oracle-stride", type=int, default=1, help="oracle score-map stride (1: full resolution)")
-    ap.add_argument("--seg-input-scale", type=float, default=1.0, help="seg2d input resize factor")
+    ap.add_argument("--seg-input-scale", type=float, default=None,
+                    help="seg2d input resize factor (default: the checkpoint's train.image_scale)")
     ap.add_argument("--device", default="cpu", help="seg2d device (cpu or cuda)")
     ap.add_argument("--preview", metavar="PNG", help="write a PNG overlay of one painted sample")
     ap.add_argument("--preview-token", help="sample token to preview (default: the split's first)")

@@ -194,12 +194,15 @@ class SegmenterScoreSource:
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path, input_scale: float = 1.0, batch_size: int = 2, device: str = "cpu"
+        cls, path: str | Path, input_scale: float | None = None, batch_size: int = 2, device: str = "cpu"
     ) -> "SegmenterScoreSource":
+        """``input_scale=None`` runs the model at the scale it was trained at (``train.image_scale``): the
+        receptive fields and FCOS levels were learned at that object size, so full-resolution input shifts
+        every object to a coarser level than it was trained on."""
         from .checkpoint import load_checkpoint
 
-        model, _cfg = load_checkpoint(path, device)
-        return cls(model, input_scale, batch_size)
+        model, cfg = load_checkpoint(path, device)
+        return cls(model, cfg.train.image_scale if input_scale is None else input_scale, batch_size)
 
     def instances(self, images: Sequence[np.ndarray]) -> list[Instances]:
         """Instances of each image, in that image's pixel frame."""

@@ -110,6 +110,9 @@ def test_checkpoint_round_trip(tmp_path):
     loaded, cfg2 = load_checkpoint(tmp_path / "seg.pt")
     assert cfg2 == cfg
     images, _, _, _ = scene()
-    a = SegmenterScoreSource(model).score_maps(images[:1])[0]
-    b = SegmenterScoreSource.from_checkpoint(tmp_path / "seg.pt").score_maps(images[:1])[0]
-    np.testing.assert_array_equal(a, b)
+    # by default a checkpoint runs at the input scale it was trained at
+    restored = SegmenterScoreSource.from_checkpoint(tmp_path / "seg.pt")
+    assert restored.input_scale == cfg.train.image_scale != 1.0
+    a = SegmenterScoreSource(model, input_scale=cfg.train.image_scale).score_maps(images[:1])[0]
+    np.testing.assert_array_equal(a, restored.score_maps(images[:1])[0])
+    assert SegmenterScoreSource.from_checkpoint(tmp_path / "seg.pt", input_scale=1.0).input_scale == 1.0
