@@ -1,0 +1,30 @@
+# The full experiment on the benchmark world (16 scenes: 480 train and 160 val keyframes, 800x450): the
+# paper's Table 3 rows, two seeds. Budget: <= 90 min per seed on 2 cores (stage wall times in the report's
+# provenance). Seeds vary the segmenter and the detector; the world (world_seed) is the same for both, so
+# the std over seeds is training noise, not data noise.
+#   scripts/run_experiment.py --config configs/experiment/benchmark.yaml --out runs/benchmark
+# One seed at a time (the second run reuses the first seed's stages): --set 'seeds=[0]'.
+name: benchmark
+seeds: [0, 1]
+rows: [raw, boxinst, lwsis, oracle]
+data:
+  world: configs/world/benchmark.yaml
+  world_seed: 0
+  world_workers: 2
+  version: v1.0-synthetic
+  train_split: synthetic_train
+  val_split: synthetic_val
+seg2d:
+  variants: [boxinst, lwsis]
+  # configs/seg2d/*.yaml carry the benchmark schedule (ResNet-10, 2000 iterations, 320x180 input)
+  overrides: []
+paint:
+  nsweeps: 10
+det3d:
+  raw: configs/det3d/synthetic_raw.yaml
+  painted: configs/det3d/synthetic_painted.yaml
+  overrides: []
+notes: >
+  The measurement. Every row has the same detector config and seed except for the painted channels;
+  the segmenters never read ground-truth masks (the oracle row does, by definition); the validation
+  split enters neither the segmenters' nor the detectors' training.
