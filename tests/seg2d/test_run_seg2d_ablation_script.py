@@ -1,0 +1,59 @@
+"""scripts/run_seg2d_ablation.py: evaluated runs are reused or skipped, and the table gathers every (variant, seed)."""
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+from seg2d.coco_eval import METRICS
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "run_seg2d_ablation.py"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("run_seg2d_ablation", SCRIPT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _evaluated(folder: Path, variant: str, seed: int, ap: float) -> Path:
+    (folder / "eval").mkdir(parents=True)
+    m = {k: ap for k in METRICS} | {"variant": variant, "seed": seed, "per_class": {}}
+    (folder / "eval" / "metrics.json").write_text(json.dumps(m))
+    return folder
+
+
+def test_reused_and_finished_runs_are_not_trained_again(tmp_path, monkeypatch):
+    mod = _script()
+    calls = []
+    real_run = mod.run
+
+    def record(cmd):  # only the table step really runs
+        calls.append(cmd)
+        if "--table" in cmd:
+            real_run(cmd)
+
+    monkeypatch.setattr(mod, "run", record)
+    reused = _evaluated(tmp_path / "recipe" / "boxinst_s0", "boxinst", 0, 1.0)
+    out = tmp_path / "abl"
+    _evaluated(out / "lwsis_s0", "lwsis", 0, 3.5)                      # finished earlier: skipped
+    assert mod.main(["--data", str(tmp_path / "nowhere"), "--out", str(out), "--seeds", "0",
+                     "--variants", "boxinst", "lwsis", "--reuse", str(reused)]) == 0
+    assert all("--table" in c for c in calls), "nothing may be trained or evaluated again"
+    table = json.loads((out / "ablation.json").read_text())
+    rows = {r["variant"]: r for r in table["rows"]}
+    assert rows["lwsis"]["AP"]["mean"] == 3.5 and rows["boxinst"]["AP"]["mean"] == 1.0
+    assert abs(rows["lwsis"]["delta_AP"] - 2.5) < 1e-9
+
+
+def test_a_missing_run_is_trained_then_evaluated_on_the_validation_split(tmp_path, monkeypatch):
+    mod = _script()
+    calls = []
+    monkeypatch.setattr(mod, "run", calls.append)
+    mod.main(["--data", "D", "--out", str(tmp_path), "--seeds", "1", "--variants", "boxinst_pla"])
+    train, evaluate, table = calls
+    assert train[train.index("--split") + 1] == "synthetic_train" and "--resume" in train
+    assert train[train.index("--seed") + 1] == "1" and train[train.index("--config") + 1].endswith("boxinst_pla.yaml")
+    assert evaluate[evaluate.index("--split") + 1] == "synthetic_val"
+    assert table[-3:-2] == [str(tmp_path / "boxinst_pla_s1")]
