@@ -84,6 +84,8 @@ def test_ablation_table_means_and_stds_over_seeds(tmp_path):
     assert rows["lwsis"]["delta_AP"] == pytest.approx(3.5) and rows["boxinst_pla"]["AP"]["std"] == 0.0
     md = markdown_table(table)
     assert "| + all (LWSIS) | ✓ | ✓ | ✓ | 14.50 ± 0.71 |" in md and "+3.50" in md
+    pla_row = next(line for line in md.splitlines() if line.startswith("| + PLA |"))
+    assert "±" not in pla_row, "a one-seed row shows its value, not a std it never measured"
     out = write_table(runs, tmp_path / "table")
     assert json.loads((tmp_path / "table" / "ablation.json").read_text())["rows"][0]["label"] == "BoxInst"
     assert out["rows"][2]["seeds"] == [0, 1]
