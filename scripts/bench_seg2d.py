@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default="/work/data/benchmark")
+    ap.add_argument("--data", required=True, help="dataroot of a world (e.g. runs/benchmark/world)")
     ap.add_argument("--version", default="v1.0-synthetic")
     ap.add_argument("--variants", nargs="+", default=["boxinst", "lwsis"])
     ap.add_argument("--threads", type=int, default=2)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """GCR edge purity on training images: the share of GCR edges that join two nodes with the same LiDAR label.
 
-    scripts/diag_seg2d_gcr_edges.py --data /work/data/benchmark [--ckpt runs/.../model_final.pt] [--every 97]
+    scripts/diag_seg2d_gcr_edges.py --data runs/benchmark/world [--ckpt runs/.../model_final.pt] [--every 97]
 
 A GCR graph's nodes are an instance's refined LiDAR points inside its 3D box and outside it (within its
 2D box); an edge asks the mask to label both ends alike, so an edge between an inside and an outside node
@@ -23,7 +23,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default="/work/data/benchmark")
+    ap.add_argument("--data", required=True, help="dataroot of a world (e.g. runs/benchmark/world)")
     ap.add_argument("--version", default="v1.0-synthetic")
     ap.add_argument("--ckpt", action="append", default=[], help="trained weights to measure too")
     ap.add_argument("--every", type=int, default=97, help="every n-th training image")
