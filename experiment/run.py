@@ -42,6 +42,14 @@ def run_experiment(cfg: ExperimentConfig, out: str | Path, until: str = "report"
     return records
 
 
+def _short_commit(git: dict | None) -> str:
+    """``abc123456789`` (``+dirty`` when uncommitted changes were present); records from before stages
+    kept their commit say ``not recorded``."""
+    if not git:
+        return "not recorded"
+    return f"`{git['commit'][:12]}`" + (" +dirty" if git.get("dirty") else "")
+
+
 def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float) -> dict:
     layout = Layout(out)
     collected = collect(cfg, layout)
@@ -49,7 +57,8 @@ def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float)
     provenance = {"config": to_dict(cfg), "seeds": list(cfg.seeds), "git": git_commit(), "machine": machine(),
                   "finished": now_iso(), "recipe_wall_s_this_run": round(wall_s, 1),
                   "stages": {name: {"wall_s": r["wall_s"], "finished": r["finished"], "attempts": r["attempts"],
-                                    "skipped_this_run": r["skipped"]} for name, r in records.items()},
+                                    "git": r.get("git"), "skipped_this_run": r["skipped"]}
+                             for name, r in records.items()},
                   "data": read_json(out / "stages" / "data" / "data.json", "data summary")}
     report = {"name": cfg.name, "table3": collected, "figures": {k: str(v.relative_to(out)) for k, v in figs.items()},
               "provenance": provenance}
@@ -114,8 +123,9 @@ def render_markdown(cfg: ExperimentConfig, report: dict) -> str:
     elif t3.get("seg2d_not_evaluated"):
         lines += ["## Weak segmenters", "", f"Mask AP not measured: {t3['seg2d_not_evaluated']}.", ""]
     lines += ["## Figures", ""] + [f"![{k}]({v})" for k, v in report["figures"].items()] + [""]
-    lines += ["## Provenance", "", "| stage | wall time (s) | attempts |", "|---|---|---|"]
-    lines += [f"| {name} | {s['wall_s']:.0f} | {s['attempts']} |" for name, s in prov["stages"].items()]
+    lines += ["## Provenance", "", "| stage | wall time (s) | attempts | commit |", "|---|---|---|---|"]
+    lines += [f"| {name} | {s['wall_s']:.0f} | {s['attempts']} | {_short_commit(s.get('git'))} |"
+              for name, s in prov["stages"].items()]
     d = prov["data"]
     lines += ["", f"Data: `{d['dataroot']}` version `{d['version']}`; "
               + "; ".join(f"{k}: {v['samples']} samples / {v['scenes']} scenes" for k, v in d["splits"].items()) + ".",

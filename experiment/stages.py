@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from experiment.provenance import now_iso
+from experiment.provenance import git_commit, now_iso
 from scenes.config import config_hash
 from scenes.fileio import atomic_write_json, read_json
 
@@ -79,8 +79,10 @@ def run_stage(stage: Stage, log: Callable[[str], None] = print) -> dict:
     log(f"[{'resume' if resume else 'run'}] {stage.name}")
     t0 = time.perf_counter()
     stage.run(stage.folder, resume)
+    # the commit each stage ran at: a report assembled later (or resumed across commits) can differ
     rec = {"key_hash": stage.key_hash, "key": stage.key, "wall_s": round(time.perf_counter() - t0, 1),
-           "attempts": attempts, "resumed": resume, "finished": now_iso(), "outputs": stage.outputs}
+           "attempts": attempts, "resumed": resume, "finished": now_iso(), "git": git_commit(),
+           "outputs": stage.outputs}
     atomic_write_json(stage.folder / DONE, rec, indent=2)
     return {**rec, "skipped": False}
 

@@ -72,6 +72,8 @@ def test_report_structure_and_every_number_computed(tiny_run):
     assert len(prov["git"]["commit"]) == 40 and prov["seeds"] == [0] and prov["machine"]["cpu_count"] >= 1
     assert set(prov["stages"]) >= {"data", "seg2d lwsis seed 0", "paint oracle", "det3d raw seed 0"}
     assert all(s["wall_s"] >= 0 for s in prov["stages"].values())
+    assert all(len(s["git"]["commit"]) == 40 for s in prov["stages"].values()), "each stage records its commit"
+    assert md.count("| `") >= len(prov["stages"]), "the provenance table shows each stage's commit"
 
 
 def test_rerun_skips_every_stage(tiny_run):

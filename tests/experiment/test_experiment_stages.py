@@ -1,0 +1,32 @@
+"""experiment.stages: a finished stage records its key, attempts and the commit it ran at; a rerun skips it."""
+from __future__ import annotations
+
+import json
+
+from experiment.provenance import git_commit
+from experiment.run import _short_commit
+from experiment.stages import Stage, run_stage
+
+
+def test_a_stage_records_its_commit_and_is_skipped_when_rerun(tmp_path):
+    calls = []
+
+    def run(folder, resume):
+        calls.append(resume)
+        (folder / "out.txt").write_text("x")
+
+    stage = Stage("toy", tmp_path / "toy", {"a": 1}, run)
+    first = run_stage(stage, log=lambda _: None)
+    done = json.loads((tmp_path / "toy" / "DONE.json").read_text())
+    assert done["git"] == git_commit() and done["attempts"] == 1 and not first["skipped"]
+    again = run_stage(stage, log=lambda _: None)
+    assert again["skipped"] and calls == [False]
+    # a changed key reruns the stage and keeps the old outputs beside it
+    changed = run_stage(Stage("toy", tmp_path / "toy", {"a": 2}, run), log=lambda _: None)
+    assert not changed["skipped"] and (tmp_path / "toy.old" / "out.txt").is_file()
+
+
+def test_short_commit_marks_dirty_and_missing_records():
+    assert _short_commit({"commit": "0123456789abcdef", "dirty": True}) == "`0123456789ab` +dirty"
+    assert _short_commit({"commit": "0123456789abcdef", "dirty": False}) == "`0123456789ab`"
+    assert _short_commit(None) == "not recorded"
