@@ -195,9 +195,15 @@ class GCRConfig:
     mode "combined" (paper): e_ij = [w_img * S_img + w_geo * S_geo > tau], using only the cues the variant
     enables. mode "separate" (released code): e_ij = w_img * [S_img > tau_img] + w_geo * [S_geo >= tau_geo],
     a weighted edge per cue.
+
+    pair_term "coupled" (paper, ours): -log(p_i p_j + (1 - p_i)(1 - p_j)). "released" reproduces the
+    released code's broadcast bug, -log(p_j^2 + (1 - p_j)^2): it never relates i to j and acts as a
+    per-node confidence term. It exists to test whether the paper's GCR gains come from that term
+    (docs/RESULTS.md); the variants' configs use "coupled".
     """
 
     mode: str = "combined"
+    pair_term: str = "coupled"
     w_img: float = 0.15
     w_geo: float = 0.2
     tau: float = 0.3
@@ -210,6 +216,8 @@ class GCRConfig:
 
     def __post_init__(self) -> None:
         _require(self.mode in ("combined", "separate"), "mode", f"must be combined or separate, got {self.mode!r}")
+        _require(self.pair_term in ("coupled", "released"), "pair_term",
+                 f"must be coupled or released, got {self.pair_term!r}")
         _require(self.w_img >= 0, "w_img", "must be >= 0")
         _require(self.w_geo >= 0, "w_geo", "must be >= 0")
         _require(self.loss_weight >= 0, "loss_weight", "must be >= 0")

@@ -91,16 +91,25 @@ def gcr_edges(
 
 
 def gcr_loss(
-    node_logits: torch.Tensor, edges: torch.Tensor, normaliser: torch.Tensor | float | None = None
+    node_logits: torch.Tensor,
+    edges: torch.Tensor,
+    normaliser: torch.Tensor | float | None = None,
+    pair_term: str = "coupled",
 ) -> torch.Tensor:
     """L_g of P graphs: node_logits [P, G] (mask logits at the nodes), edges [P, G, G] -> scalar.
 
     log(p_i p_j + (1 - p_i)(1 - p_j)) is evaluated as logaddexp of the both-foreground and
     both-background log-probabilities, with i and j taken from the two different axes. ``normaliser``
-    replaces the number of edges (DDP: the mean count over workers).
+    replaces the number of edges (DDP: the mean count over workers). ``pair_term="released"`` takes both
+    factors from node j, as the released code does (see GCRConfig).
     """
     log_fg = F.logsigmoid(node_logits)  # [P, G]
     log_bg = F.logsigmoid(-node_logits)
-    log_same = torch.logaddexp(log_fg[:, :, None] + log_fg[:, None, :], log_bg[:, :, None] + log_bg[:, None, :])
+    if pair_term == "coupled":
+        log_same = torch.logaddexp(log_fg[:, :, None] + log_fg[:, None, :], log_bg[:, :, None] + log_bg[:, None, :])
+    elif pair_term == "released":
+        log_same = torch.logaddexp(2 * log_fg[:, None, :], 2 * log_bg[:, None, :]).expand(-1, node_logits.shape[1], -1)
+    else:
+        raise ValueError(f"pair_term must be coupled or released, got {pair_term!r}")
     n_edges = (edges > 0).sum().clamp(min=1) if normaliser is None else normaliser
     return -(edges * log_same).sum() / n_edges

@@ -145,7 +145,7 @@ class WeakMaskLoss(nn.Module):
         if gcr_t is not None:
             node_logits = sample_point_logits(logits[:, None], gcr_t[1], self.mask_stride)
             losses["loss_gcr"] = (self.gcr.loss_weight * warmup_factor(iteration, self.gcr.warmup_iters)
-                                  * gcr_loss(node_logits, gcr_t[0], n_edge))
+                                  * gcr_loss(node_logits, gcr_t[0], n_edge, self.gcr.pair_term))
         return losses
 
     def _loss_names(self) -> list[str]:

@@ -128,3 +128,23 @@ def test_image_only_combined_rule_is_rejected_by_the_config():
     assert err.value.key == "gcr.tau"
     Seg2DConfig(variant="boxinst_gcr_img", gcr=GCRConfig(mode="separate"))
     Seg2DConfig(variant="boxinst_gcr_geo", gcr=GCRConfig(mode="combined"))  # 0.2 e > 0.3: can fire
+
+
+def test_the_released_pair_term_option_reproduces_the_released_loss():
+    """pair_term="released" equals the released code's term on every edge: value and gradient (i untouched)."""
+    torch.manual_seed(0)
+    logits = torch.randn(2, 5)
+    edges = (torch.rand(2, 5, 5) > 0.5).float() * (1 - torch.eye(5))
+    p = torch.sigmoid(logits)
+    buggy = -torch.log(p[:, None, :] ** 2 + (1 - p[:, None, :]) ** 2).expand(-1, 5, -1)  # [P, G(i), G(j)]
+    expected = (edges * buggy).sum() / (edges > 0).sum()
+    assert gcr_loss(logits, edges, pair_term="released").item() == pytest.approx(expected.item(), rel=1e-5)
+    x = torch.tensor([[0.5, -1.0]], requires_grad=True)
+    one = torch.zeros(1, 2, 2)
+    one[0, 0, 1] = 1.0
+    gcr_loss(x, one, pair_term="released").backward()
+    assert x.grad[0, 0].item() == 0.0 and x.grad[0, 1].item() != 0.0
+    with pytest.raises(ValueError, match="pair_term"):
+        gcr_loss(logits, edges, pair_term="other")
+    with pytest.raises(Exception, match="pair_term"):
+        GCRConfig(pair_term="other")
