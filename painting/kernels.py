@@ -64,8 +64,12 @@ _u16_pointer = _pointer_intrinsic(types.uint16)
 _f32_pointer = _pointer_intrinsic(types.float32)
 
 
-def to_f32(x):  # pragma: no cover - replaced by the overload inside numba code
-    raise NotImplementedError
+def to_f32(x):
+    """A map value as float32: a uint16 is a float16 bit pattern. This is the Python meaning; inside numba
+    code the overload below compiles the same rule (F16C for the bit patterns)."""
+    if isinstance(x, (np.integer, int)):
+        return np.uint16(x).view(np.float16).astype(np.float32)
+    return np.float32(x)
 
 
 @overload(to_f32, inline="always")

@@ -18,7 +18,9 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-VARIANTS = ("boxinst", "boxinst_pla", "boxinst_gcr_img", "boxinst_gcr_geo", "boxinst_pla_gcr_img", "lwsis")
+sys.path.insert(0, str(REPO))
+
+from seg2d.config import VARIANTS  # noqa: E402  (the paper's Table 4 rows, in order)
 
 
 def run(cmd: list[str]) -> None:

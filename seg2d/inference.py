@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 import torch
@@ -204,30 +204,24 @@ class SegmenterScoreSource:
         model, cfg = load_checkpoint(path, device)
         return cls(model, cfg.train.image_scale if input_scale is None else input_scale, batch_size)
 
-    def instances(self, images: Sequence[np.ndarray]) -> list[Instances]:
-        """Instances of each image, in that image's pixel frame."""
-        out: list[Instances] = []
+    def _predictions(self, images: Sequence[np.ndarray]) -> Iterator[tuple[RawPrediction, np.ndarray]]:
+        """(raw prediction, image) of each image, run ``batch_size`` images at a time."""
         for i in range(0, len(images), self.batch_size):
             chunk = images[i : i + self.batch_size]
-            for raw, im in zip(predict(self.model, chunk, self.input_scale), chunk):
-                out.append(raw_to_outputs(raw, im.shape[:2]))
-        return out
+            yield from zip(predict(self.model, chunk, self.input_scale), chunk)
+
+    def instances(self, images: Sequence[np.ndarray]) -> list[Instances]:
+        """Instances of each image, in that image's pixel frame."""
+        return [raw_to_outputs(raw, im.shape[:2]) for raw, im in self._predictions(images)]
 
     def binary_instances(self, images: Sequence[np.ndarray], threshold: float = 0.5) -> list["BinaryInstances"]:
         """Instances with binary masks (probability > threshold), [H, W, N] bool, computed window-wise."""
         out: list[BinaryInstances] = []
-        for i in range(0, len(images), self.batch_size):
-            chunk = images[i : i + self.batch_size]
-            for raw, im in zip(predict(self.model, chunk, self.input_scale), chunk):
-                inst = raw_to_outputs(raw, im.shape[:2], with_masks=False)
-                out.append(BinaryInstances(inst.boxes, inst.scores, inst.classes,
-                                           binary_masks(raw, im.shape[:2], threshold)))
+        for raw, im in self._predictions(images):
+            inst = raw_to_outputs(raw, im.shape[:2], with_masks=False)
+            out.append(BinaryInstances(inst.boxes, inst.scores, inst.classes, binary_masks(raw, im.shape[:2], threshold)))
         return out
 
     def score_maps(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
-        out: list[np.ndarray] = []
-        for i in range(0, len(images), self.batch_size):
-            chunk = images[i : i + self.batch_size]
-            for raw, im in zip(predict(self.model, chunk, self.input_scale), chunk):
-                out.append(combine_scores(raw, self.num_classes, im.shape[:2]).cpu().numpy().astype(np.float32))
-        return out
+        return [combine_scores(raw, self.num_classes, im.shape[:2]).cpu().numpy().astype(np.float32)
+                for raw, im in self._predictions(images)]
