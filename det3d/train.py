@@ -24,6 +24,7 @@ from det3d.dataset import DetectionDataset, EpochBatchSampler
 from det3d.distributed import DistInfo, barrier, global_sum
 from det3d.model import CenterPoint
 from det3d.structures import collate
+from scenes.config import config_diff
 from scenes.errors import DataError
 from scenes.fileio import atomic_save, atomic_write_bytes
 
@@ -97,9 +98,10 @@ def fit(cfg: DetectorConfig, dataset: DetectionDataset, out_dir: str | Path, dev
     ckpt_path = out / CHECKPOINT
     if resume and ckpt_path.is_file():
         state = load_checkpoint(ckpt_path, map_location=device)
-        if state["config"] != config_to_dict(cfg):
-            raise DataError(ckpt_path, "config", "the checkpoint was trained with a different config; "
-                                                  "use a new --out or the same config")
+        diff = config_diff(state["config"], cfg)
+        if diff:
+            raise DataError(ckpt_path, "config", f"the checkpoint was trained with a different config (sections "
+                                                  f"{diff} differ); use a new --out or the same config")
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["scheduler"])

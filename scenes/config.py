@@ -116,6 +116,22 @@ def to_dict(cfg: Any) -> Any:
     return cfg
 
 
+def config_diff(saved: Mapping[str, Any], cfg: Any) -> list[str]:
+    """Top-level sections in which a stored config (e.g. a checkpoint's) differs from ``cfg``.
+
+    The stored one is rebuilt first, so a field added to the code after it was written takes its default:
+    upgrading the code must not make every checkpoint unresumable. That is sound because a new field's
+    default keeps the old behaviour (the rule for adding one). A stored key the code no longer knows
+    compares as it is, and so shows as a difference.
+    """
+    current = to_dict(cfg)
+    try:
+        saved = to_dict(build(type(cfg), saved))
+    except ConfigError:
+        saved = dict(saved)
+    return sorted(k for k in set(saved) | set(current) if saved.get(k) != current.get(k))
+
+
 def config_hash(cfg: Any) -> str:
     """A stable digest of a config (or any JSON-safe data), for resumable stages and manifests."""
     return hashlib.sha256(json.dumps(to_dict(cfg), sort_keys=True).encode()).hexdigest()[:16]

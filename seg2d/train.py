@@ -21,7 +21,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from scenes.config import to_dict
+from scenes.config import config_diff, to_dict
 from scenes.fileio import atomic_write_bytes, atomic_write_json
 
 from . import distributed
@@ -55,8 +55,8 @@ def _rewrite_log(path: Path, upto: int) -> None:
 
 
 def _check_same_config(saved: dict, cfg: Seg2DConfig, path: Path) -> None:
-    if saved != to_dict(cfg):
-        diff = sorted(k for k in set(saved) | set(to_dict(cfg)) if saved.get(k) != to_dict(cfg).get(k))
+    diff = config_diff(saved, cfg)
+    if diff:
         raise ValueError(f"{path}: --resume with a different config (sections {diff} differ); use a new --out")
 
 

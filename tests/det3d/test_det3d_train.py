@@ -13,6 +13,7 @@ import yaml
 
 from det3d.config import config_from_dict
 from det3d.pipeline import DataSpec, train_detector
+from scenes.errors import DataError
 from det3d_testlib import SMALL_CFG, write_box_world
 
 REPO = Path(__file__).resolve().parents[2]
@@ -58,6 +59,22 @@ def test_resume_after_stop_is_exact(box_world, tmp_path):
                            tmp_path / "other", threads=1)
     c = _weights(tmp_path / "other" / "model.pt")[1]
     assert any(not torch.equal(a[k], c[k]) for k in a if a[k].is_floating_point())
+
+
+def test_resume_checks_the_config_but_accepts_a_checkpoint_older_than_a_field(box_world, tmp_path):
+    spec = DataSpec(str(box_world), VERSION, "fixture_train")
+    cfg = config_from_dict(TRAIN_CFG)
+    train_detector(cfg, spec, tmp_path / "run", stop_after_epoch=1, threads=1)
+    ckpt = tmp_path / "run" / "checkpoint.pt"
+    other = config_from_dict({**TRAIN_CFG, "train": {**TRAIN_CFG["train"], "lr_max": 0.002}})
+    with pytest.raises(DataError, match=r"checkpoint\.pt.*different config.*\['train'\]"):
+        train_detector(other, spec, tmp_path / "run", resume=True, threads=1)
+    # A checkpoint written before `train.grad_clip` existed resumes: the field takes its default.
+    state = torch.load(ckpt, map_location="cpu", weights_only=True)
+    del state["config"]["train"]["grad_clip"]
+    torch.save(state, ckpt)
+    resumed = train_detector(cfg, spec, tmp_path / "run", resume=True, threads=1)
+    assert resumed.finished and resumed.steps == 6
 
 
 def _run_script(args, nproc=1, env_extra=None):

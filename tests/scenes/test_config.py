@@ -6,7 +6,7 @@ from typing import Literal, Optional
 
 import pytest
 
-from scenes.config import ConfigError, config_hash, load_config, require, to_dict
+from scenes.config import ConfigError, config_diff, config_hash, load_config, require, to_dict
 
 
 @dataclass(frozen=True)
@@ -51,3 +51,17 @@ def test_bad_values_name_file_and_key(tmp_path, text, key, msg):
     with pytest.raises(ConfigError, match=msg) as e:
         load_config(p, Outer)
     assert e.value.key == key and str(p) in str(e.value)
+
+
+def test_config_diff_fills_fields_a_stored_config_predates():
+    cfg = Outer(inner=Inner(lr=0.5))
+    stored = to_dict(cfg)
+    assert config_diff(stored, cfg) == []
+    # A checkpoint written before `extra` and `inner.steps` existed: their defaults are filled in.
+    del stored["extra"], stored["inner"]["steps"]
+    assert config_diff(stored, cfg) == []
+    # A real difference, a value the new code would reject, and a key it no longer knows all show.
+    assert config_diff({**stored, "inner": {"lr": 0.25}}, cfg) == ["inner"]
+    # These two cannot be rebuilt, so the comparison is raw and the predated sections show too.
+    assert config_diff({**stored, "mode": "c"}, cfg) == ["inner", "mode"]
+    assert config_diff({**stored, "gone": 1}, cfg) == ["gone", "inner"]

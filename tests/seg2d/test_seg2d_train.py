@@ -69,9 +69,17 @@ def test_resume_after_a_stop_gives_the_uninterrupted_result(seg2d_tiny_world, se
     assert not all(torch.equal(a[k], c[k]) for k in a)
     train(tiny_train_config("lwsis", ("train.lr=0.01",)), src, tmp_path / "other2", cache_dir=seg2d_label_cache,
           progress=False, max_steps=2)
-    with pytest.raises(ValueError, match="different config"):
+    with pytest.raises(ValueError, match=r"different config \(sections \['train'\]"):
         train(tiny_train_config("lwsis", ("train.lr=0.02",)), src, tmp_path / "other2", resume=True,
               cache_dir=seg2d_label_cache, progress=False)
+    # A checkpoint written before `gcr.pair_term` existed still resumes: the field takes its default.
+    ckpt = tmp_path / "other2" / CHECKPOINT
+    payload = load_payload(ckpt)
+    del payload["config"]["gcr"]["pair_term"]
+    torch.save(payload, ckpt)
+    train(tiny_train_config("lwsis", ("train.lr=0.01",)), src, tmp_path / "other2", resume=True,
+          cache_dir=seg2d_label_cache, progress=False, max_steps=1)
+    assert load_payload(ckpt)["iteration"] == 3
     model, loaded = load_checkpoint(resumed)
     assert loaded == cfg and not model.training
 
