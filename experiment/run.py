@@ -42,12 +42,15 @@ def run_experiment(cfg: ExperimentConfig, out: str | Path, until: str = "report"
     return records
 
 
-def _short_commit(git: dict | None) -> str:
-    """``abc123456789`` (``+dirty`` when uncommitted changes were present); records from before stages
-    kept their commit say ``not recorded``."""
+def _short_commit(git: dict | None, at_finish: dict | None = None) -> str:
+    """``abc123456789`` (``+dirty`` when uncommitted changes were present) at the stage's start, and the
+    commit at its finish when one was made meanwhile; records from before stages kept their commit say
+    ``not recorded``."""
     if not git:
         return "not recorded"
-    return f"`{git['commit'][:12]}`" + (" +dirty" if git.get("dirty") else "")
+    def one(g: dict) -> str:
+        return f"`{g['commit'][:12]}`" + (" +dirty" if g.get("dirty") else "")
+    return one(git) + (f" (at finish {one(at_finish)})" if at_finish else "")
 
 
 def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float) -> dict:
@@ -57,7 +60,8 @@ def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float)
     provenance = {"config": to_dict(cfg), "seeds": list(cfg.seeds), "git": git_commit(), "machine": machine(),
                   "finished": now_iso(), "recipe_wall_s_this_run": round(wall_s, 1),
                   "stages": {name: {"wall_s": r["wall_s"], "finished": r["finished"], "attempts": r["attempts"],
-                                    "git": r.get("git"), "skipped_this_run": r["skipped"]}
+                                    "git": r.get("git"), "git_at_finish": r.get("git_at_finish"),
+                                    "skipped_this_run": r["skipped"]}
                              for name, r in records.items()},
                   "data": read_json(out / "stages" / "data" / "data.json", "data summary")}
     report = {"name": cfg.name, "table3": collected, "figures": {k: str(v.relative_to(out)) for k, v in figs.items()},
@@ -123,8 +127,8 @@ def render_markdown(cfg: ExperimentConfig, report: dict) -> str:
     elif t3.get("seg2d_not_evaluated"):
         lines += ["## Weak segmenters", "", f"Mask AP not measured: {t3['seg2d_not_evaluated']}.", ""]
     lines += ["## Figures", ""] + [f"![{k}]({v})" for k, v in report["figures"].items()] + [""]
-    lines += ["## Provenance", "", "| stage | wall time (s) | attempts | commit |", "|---|---|---|---|"]
-    lines += [f"| {name} | {s['wall_s']:.0f} | {s['attempts']} | {_short_commit(s.get('git'))} |"
+    lines += ["## Provenance", "", "| stage | wall time (s) | attempts | commit at start |", "|---|---|---|---|"]
+    lines += [f"| {name} | {s['wall_s']:.0f} | {s['attempts']} | {_short_commit(s.get('git'), s.get('git_at_finish'))} |"
               for name, s in prov["stages"].items()]
     d = prov["data"]
     lines += ["", f"Data: `{d['dataroot']}` version `{d['version']}`; "

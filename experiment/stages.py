@@ -77,12 +77,17 @@ def run_stage(stage: Stage, log: Callable[[str], None] = print) -> dict:
     atomic_write_json(started, {"key_hash": stage.key_hash, "key": stage.key, "attempts": attempts, "started": now_iso()},
                       indent=2)
     log(f"[{'resume' if resume else 'run'}] {stage.name}")
+    # The commit the stage runs at, read before it starts: its processes load the code as it is now, and a
+    # report assembled later (or resumed across commits) can differ. A commit made meanwhile is noted too.
+    git = git_commit()
     t0 = time.perf_counter()
     stage.run(stage.folder, resume)
-    # the commit each stage ran at: a report assembled later (or resumed across commits) can differ
     rec = {"key_hash": stage.key_hash, "key": stage.key, "wall_s": round(time.perf_counter() - t0, 1),
-           "attempts": attempts, "resumed": resume, "finished": now_iso(), "git": git_commit(),
+           "attempts": attempts, "resumed": resume, "finished": now_iso(), "git": git,
            "outputs": stage.outputs}
+    git_end = git_commit()
+    if git_end != git:
+        rec["git_at_finish"] = git_end
     atomic_write_json(stage.folder / DONE, rec, indent=2)
     return {**rec, "skipped": False}
 

@@ -26,6 +26,16 @@ def test_a_stage_records_its_commit_and_is_skipped_when_rerun(tmp_path):
     assert not changed["skipped"] and (tmp_path / "toy.old" / "out.txt").is_file()
 
 
+def test_a_stage_records_the_commit_it_started_at_and_a_commit_made_meanwhile(tmp_path, monkeypatch):
+    import experiment.stages as stages
+    states = iter([{"commit": "a" * 40, "dirty": True}, {"commit": "b" * 40, "dirty": False}])
+    monkeypatch.setattr(stages, "git_commit", lambda: next(states))
+    rec = run_stage(Stage("toy", tmp_path / "toy", {"a": 1}, lambda folder, resume: None), log=lambda _: None)
+    assert rec["git"] == {"commit": "a" * 40, "dirty": True}
+    assert rec["git_at_finish"] == {"commit": "b" * 40, "dirty": False}
+    assert _short_commit(rec["git"], rec["git_at_finish"]) == "`aaaaaaaaaaaa` +dirty (at finish `bbbbbbbbbbbb`)"
+
+
 def test_short_commit_marks_dirty_and_missing_records():
     assert _short_commit({"commit": "0123456789abcdef", "dirty": True}) == "`0123456789ab` +dirty"
     assert _short_commit({"commit": "0123456789abcdef", "dirty": False}) == "`0123456789ab`"
