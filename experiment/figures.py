@@ -22,7 +22,7 @@ def ap_bars(collected: dict, path: Path) -> Path:
     rows = collected["rows"]
     x = np.arange(len(DETECTION_CLASSES))
     w = 0.8 / len(rows)
-    fig, ax = plt.subplots(figsize=(12, 4.2))
+    fig, ax = plt.subplots(figsize=(12, 4.8))
     for k, (name, row) in enumerate(rows.items()):
         mean = [row["columns"][c]["mean"] for c in DETECTION_CLASSES]
         std = [row["columns"][c]["std"] for c in DETECTION_CLASSES]
@@ -31,8 +31,10 @@ def ap_bars(collected: dict, path: Path) -> Path:
     ax.set_xticks(x, [c.replace("_", "\n") for c in DETECTION_CLASSES])
     ax.set_ylabel("AP (%)")
     ax.set_ylim(0, 100)
-    ax.legend(fontsize=8, loc="upper right")
-    ax.set_title("Per-class AP on the validation split")
+    # below the axes: inside, it hides the tallest (oracle) bars
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=len(rows), frameon=False)
+    seeds = len(next(iter(rows.values()))["seeds"])
+    ax.set_title("Per-class AP on the validation split" + (f" (mean ± std over {seeds} seeds)" if seeds > 1 else ""))
     return _save(fig, path)
 
 
