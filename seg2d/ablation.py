@@ -81,6 +81,12 @@ def ablation_table(runs: Iterable[str | Path]) -> dict:
     return {"rows": rows, "sources": sources}
 
 
+def _cell(stat: dict | None, seeds: int) -> str:
+    if stat is None:
+        return "–"
+    return f"{stat['mean']:.2f} ± {stat['std']:.2f}" if seeds > 1 else f"{stat['mean']:.2f}"
+
+
 def markdown_table(table: dict, metrics: tuple[str, ...] = METRICS) -> str:
     """Paper Table 4 layout: check-mark columns for the components, then mean +- std of each metric (the
     value alone for a row with one seed: a std of 0 would claim a spread that was never measured)."""
@@ -88,12 +94,7 @@ def markdown_table(table: dict, metrics: tuple[str, ...] = METRICS) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in table["rows"]:
         cells = [r["label"], *("✓" if r[k] else "" for k in ("pla", "gcr_img", "gcr_geo"))]
-        for key in metrics:
-            v = r[key]
-            if v is None:
-                cells.append("–")
-            else:
-                cells.append(f"{v['mean']:.2f} ± {v['std']:.2f}" if len(r["seeds"]) > 1 else f"{v['mean']:.2f}")
+        cells += [_cell(r[key], len(r["seeds"])) for key in metrics]
         cells.append("–" if r["delta_AP"] is None else f"{r['delta_AP']:+.2f}")
         cells.append(",".join(str(s) for s in r["seeds"]))
         lines.append("| " + " | ".join(cells) + " |")
