@@ -6,13 +6,9 @@ from pathlib import Path
 
 import pytest
 
-# The real keyframe lives in the workspace's shared folder beside the checkout (../shared); a clone elsewhere
-# finds it through $LIDARPAINT_REAL_SAMPLE or the workspace's absolute location.
-_CANDIDATES = [os.environ.get("LIDARPAINT_REAL_SAMPLE", ""),
-               Path(__file__).resolve().parents[2] / "shared" / "realdata" / "nuscenes_sample",
-               Path.cwd().parent / "shared" / "realdata" / "nuscenes_sample",
-               "/work/shared/realdata/nuscenes_sample"]
-REAL_SAMPLE = next((Path(c) for c in _CANDIDATES if c and (Path(c) / "sample.json").is_file()), Path(_CANDIDATES[1]))
+# The real nuScenes keyframe ships with the repository (tests/data/nuscenes_sample, CC BY-NC-SA 4.0; see its
+# README), so a clone anywhere finds it and nothing outside the repository is read.
+REAL_SAMPLE = Path(__file__).resolve().parent / "data" / "nuscenes_sample"
 
 FIXTURE_VERSION = "v1.0-fixture"
 
@@ -20,7 +16,7 @@ FIXTURE_VERSION = "v1.0-fixture"
 @pytest.fixture(scope="session")
 def real_sample_dir() -> Path:
     if not (REAL_SAMPLE / "sample.json").is_file():
-        pytest.fail(f"the real nuScenes sample is missing at {REAL_SAMPLE} (set LIDARPAINT_REAL_SAMPLE)")
+        pytest.fail(f"the real nuScenes sample is missing at {REAL_SAMPLE} (it is part of the repository)")
     return REAL_SAMPLE
 
 
