@@ -5,14 +5,16 @@ import contextlib
 import json
 import os
 import tempfile
+import warnings
 from pathlib import Path
-from typing import Any, Callable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
 from scenes.errors import DataError
 
-POINT_DIMS = 5  # nuScenes .pcd.bin: float32 x, y, z, intensity, ring (or time lag)
+POINT_DIMS = 5  # nuScenes .pcd.bin: float32 x, y, z, intensity, ring index
+MAX_RING = 127  # the ring column holds integers 0..MAX_RING (nuScenes: 0..31; headroom for denser sensors)
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
@@ -84,7 +86,12 @@ def resolve_under(root: str | os.PathLike, relpath: str, field: str, source: str
 
 
 def load_points(path: str | os.PathLike, dims: int = POINT_DIMS, allow_empty: bool = False) -> np.ndarray:
-    """Load a nuScenes ``.pcd.bin`` as float32 [N, dims], validating size and values."""
+    """Load a ``.pcd.bin`` as float32 [N, dims], validating size, values and (for 5 columns) the layout.
+
+    ``dims=5`` is the nuScenes layout, x, y, z, intensity, ring; ``dims=4`` reads a KITTI-style cloud
+    (x, y, z, reflectance). A file's size alone cannot tell the two apart when its float count is a
+    multiple of 20, so a 5-column cloud must carry an integral ring index in 0..MAX_RING.
+    """
     path = Path(path)
     if not path.is_file():
         raise DataError(path, "points", "point file not found")
@@ -99,10 +106,25 @@ def load_points(path: str | os.PathLike, dims: int = POINT_DIMS, allow_empty: bo
     bad = ~np.isfinite(pts)
     if bad.any():
         rows, cols = np.nonzero(bad)
-        names = ["x", "y", "z", "intensity", "ring/time"] + [f"c{i}" for i in range(5, dims)]
+        names = ["x", "y", "z", "intensity", "ring"] + [f"c{i}" for i in range(5, dims)]
         raise DataError(path, f"points[:, {names[cols[0]]}]",
                         f"{len(np.unique(rows))} points hold NaN or inf (first at row {rows[0]})")
+    if dims == POINT_DIMS:
+        _check_ring_column(pts, path)
     return pts
+
+
+def _check_ring_column(pts: np.ndarray, path: Path) -> None:
+    """Refuse a 5-column read whose ring column is not an integral index: a sign of another layout."""
+    ring = pts[:, 4]
+    bad = (ring != np.round(ring)) | (ring < 0) | (ring > MAX_RING)
+    if bad.any():
+        first = int(np.argmax(bad))
+        raise DataError(path, "points[:, ring]",
+                        f"not a nuScenes 5-float cloud (x, y, z, intensity, ring): {int(bad.sum())} of {len(pts)} "
+                        f"ring values are not integers in 0..{MAX_RING} (row {first}: {float(ring[first])}). A 4-float "
+                        "cloud (KITTI: x, y, z, reflectance) needs num_features 4 (sample.json lidar.num_features, "
+                        "or load_points(dims=4); docs/REAL_NUSCENES.md)")
 
 
 def save_points(path: str | os.PathLike, points: np.ndarray) -> None:
@@ -111,3 +133,39 @@ def save_points(path: str | os.PathLike, points: np.ndarray) -> None:
     if pts.ndim != 2:
         raise DataError(path, "points", f"expected a 2-D array, got shape {pts.shape}")
     atomic_write_bytes(path, pts.tobytes())
+
+
+def _loader_reason(err: Exception) -> str:
+    """One line of what the loader said, without torch's advice to load the file unsafely."""
+    lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
+    line = next((ln for ln in lines if "GLOBAL" in ln or "Unsupported" in ln), lines[0] if lines else "")
+    return f"{type(err).__name__}: {line.split('. ')[0][:160]}"
+
+
+def read_checkpoint(path: str | os.PathLike, load: Callable[[Path], Any], what: str,
+                    required: Iterable[str]) -> dict:
+    """``load(path)`` a checkpoint and check that it is a dict holding the ``required`` keys.
+
+    ``load`` is the caller's safe loader (``torch.load(..., weights_only=True)``; this module stays free of
+    torch). Whatever it raises for a file that is not one of ours (pickled code, a torn zip, a text file) is
+    a DataError naming the path and what was expected: no traceback from deep inside torch, and no retry
+    with a loader that would run the file's code.
+    """
+    path = Path(path)
+    required = list(required)
+    if not path.is_file():
+        raise DataError(path, "checkpoint", f"{what} not found")
+    expected = (f"expected a {what}: a torch.save file of tensors, numbers, strings, lists and dicts with keys "
+                f"{required}, read with weights_only=True (nothing in the file was run)")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch warns about pickle protocols before failing anyway
+            payload = load(path)
+    except Exception as e:  # noqa: BLE001  (any failure of the loader means "not our checkpoint")
+        raise DataError(path, "checkpoint", f"not a valid {what} ({_loader_reason(e)}); {expected}") from None
+    if not isinstance(payload, dict):
+        raise DataError(path, "checkpoint", f"holds a {type(payload).__name__}; {expected}")
+    missing = [k for k in required if k not in payload]
+    if missing:
+        raise DataError(path, "checkpoint", f"lacks {missing}; {expected}")
+    return payload

@@ -1,26 +1,32 @@
 """A compact index of a nuScenes version: everything a reader needs, built once from the tables and cached.
 
 Building it reads the JSON tables (for v1.0-trainval: ~2.6M sample_data records, a minute and a few GB);
-the cache is a pickle of flat numpy arrays (tens of MB), keyed by the table files' sizes and mtimes, so
-later readers start in well under a second. No point file or image is opened here.
+the cache is an ``.npz`` of flat numpy arrays (tens of MB), keyed by the table files' sizes and mtimes, so
+later readers start in seconds. No point file or image is opened here.
+
+The cache is never unpickled: it holds numeric arrays, and each list of strings as one UTF-8 byte array
+(NUL-separated), read with ``allow_pickle=False``; its stored key must equal the tables' fingerprint. A
+file that fails any of this (a planted pickle, an older format, another dataset) is rebuilt over.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
+import json
 import os
-import pickle
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from scenes.errors import DataError
-from scenes.fileio import atomic_write_bytes
+from scenes.fileio import atomic_path
 from scenes.geometry import transform_matrix
 from scenes.schema import CAMERAS, LIDAR
 from scenes.tables import NuScenesTables
 
-INDEX_FORMAT = 3
+INDEX_FORMAT = 4
 MAX_VELOCITY_TIME_DIFF = 1.5  # seconds, the devkit's box_velocity default
 
 
@@ -76,6 +82,7 @@ def _pose_matrix(rec) -> np.ndarray:
 
 def build_index(tables: NuScenesTables) -> DatasetIndex:
     """Read the tables and build the index (see the module docstring)."""
+    tables.check_references()
     sensors = {r["token"]: r for r in tables.table("sensor")}
     calib = {}
     for r in tables.table("calibrated_sensor"):
@@ -245,28 +252,72 @@ def _velocity(cur, recs, ann_ix, sample_ix, ts, path) -> list[float]:
     return list(pos_diff / time_diff)
 
 
+def _cache_key(tables: NuScenesTables) -> str:
+    return json.dumps([INDEX_FORMAT, str(tables.dataroot.resolve()), tables.version, tables.fingerprint()])
+
+
 def cache_file(tables: NuScenesTables, cache_dir: str | Path | None) -> Path:
     root = Path(cache_dir or os.environ.get("LIDARPAINT_CACHE") or Path.home() / ".cache" / "lidarpaint")
-    key = repr((INDEX_FORMAT, str(tables.dataroot.resolve()), tables.version, tables.fingerprint()))
-    return root / f"index-{tables.version}-{hashlib.sha1(key.encode()).hexdigest()[:16]}.pkl"
+    key = _cache_key(tables)
+    return root / f"index-{tables.version}-{hashlib.sha1(key.encode()).hexdigest()[:16]}.npz"
+
+
+def _cached_fields() -> tuple[list[str], list[str]]:
+    """(string-list fields, array fields) of DatasetIndex; dataroot and version live in the key."""
+    names = [f.name for f in dataclasses.fields(DatasetIndex) if f.name not in ("dataroot", "version", "sample_lookup")]
+    strings = [n for n in names if DatasetIndex.__dataclass_fields__[n].type == "list[str]"]
+    return strings, [n for n in names if n not in strings]
+
+
+def _encode_text(text: str) -> np.ndarray:
+    return np.frombuffer(text.encode("utf-8"), np.uint8)
+
+
+def save_cache(index: DatasetIndex, key: str, path: Path) -> None:
+    """Write the index as a pickle-free ``.npz`` (module docstring), atomically."""
+    strings, arrays = _cached_fields()
+    payload = {"key": _encode_text(key)}
+    for name in strings:
+        items = getattr(index, name)
+        if any("\0" in t for t in items):
+            raise ValueError(f"{name} holds a NUL character; the index is not cached")
+        payload[f"str_{name}"] = _encode_text("\0".join(items))
+        payload[f"len_{name}"] = np.array(len(items), np.int64)
+    payload.update({f"arr_{name}": np.asarray(getattr(index, name)) for name in arrays})
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez(f, **payload)
+
+
+def read_cache(path: Path, key: str, tables: NuScenesTables) -> DatasetIndex | None:
+    """The cached index, or None when the file is not a cache of these tables (it is then rebuilt)."""
+    strings, arrays = _cached_fields()
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if z["key"].tobytes().decode("utf-8") != key:
+                return None
+            values = {name: z[f"arr_{name}"] for name in arrays}
+            for name in strings:
+                n = int(z[f"len_{name}"])
+                text = z[f"str_{name}"].tobytes().decode("utf-8")
+                values[name] = text.split("\0") if n else []
+                if len(values[name]) != n:
+                    return None
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, UnicodeDecodeError):
+        return None  # not an npz of ours (or object arrays, which allow_pickle=False refuses): rebuild
+    return DatasetIndex(dataroot=str(tables.dataroot), version=tables.version, **values)
 
 
 def load_index(tables: NuScenesTables, cache_dir: str | Path | None = None, use_cache: bool = True) -> DatasetIndex:
     """The dataset index, from the cache when its key matches the tables, else built and cached."""
-    path = cache_file(tables, cache_dir)
+    path, key = cache_file(tables, cache_dir), _cache_key(tables)
     if use_cache and path.is_file():
-        try:
-            with open(path, "rb") as f:
-                index = pickle.load(f)
-            if isinstance(index, DatasetIndex):
-                index.dataroot = str(tables.dataroot)
-                return index
-        except (pickle.UnpicklingError, EOFError, AttributeError, TypeError):
-            pass  # a stale or foreign cache file is rebuilt, never trusted
+        index = read_cache(path, key, tables)
+        if index is not None:
+            return index
     index = build_index(tables)
     if use_cache:
         try:
-            atomic_write_bytes(path, pickle.dumps(index, protocol=pickle.HIGHEST_PROTOCOL))
-        except OSError:
-            pass  # a read-only cache dir costs speed, not correctness
+            save_cache(index, key, path)
+        except (OSError, ValueError):
+            pass  # a read-only cache dir (or an uncacheable name) costs speed, not correctness
     return index

@@ -39,6 +39,26 @@ VECTOR_LENGTHS: dict[tuple[str, str], int] = {
     ("sample_annotation", "rotation"): 4,
 }
 
+# Token fields that point into another table: (table, field) -> target table. "" means "none" where the
+# schema allows it (prev/next at a chain's end). List fields (attribute_tokens, log_tokens) hold tokens.
+REFERENCES: dict[tuple[str, str], str] = {
+    ("calibrated_sensor", "sensor_token"): "sensor",
+    ("instance", "category_token"): "category",
+    ("instance", "first_annotation_token"): "sample_annotation",
+    ("instance", "last_annotation_token"): "sample_annotation",
+    ("map", "log_tokens"): "log",
+    ("sample", "scene_token"): "scene", ("sample", "prev"): "sample", ("sample", "next"): "sample",
+    ("sample_annotation", "sample_token"): "sample", ("sample_annotation", "instance_token"): "instance",
+    ("sample_annotation", "visibility_token"): "visibility",
+    ("sample_annotation", "attribute_tokens"): "attribute",
+    ("sample_annotation", "prev"): "sample_annotation", ("sample_annotation", "next"): "sample_annotation",
+    ("sample_data", "sample_token"): "sample", ("sample_data", "ego_pose_token"): "ego_pose",
+    ("sample_data", "calibrated_sensor_token"): "calibrated_sensor",
+    ("sample_data", "prev"): "sample_data", ("sample_data", "next"): "sample_data",
+    ("scene", "log_token"): "log", ("scene", "first_sample_token"): "sample", ("scene", "last_sample_token"): "sample",
+}
+EMPTY_ALLOWED = frozenset({"prev", "next", "visibility_token"})  # fields where "" is not a dangling link
+
 CAMERAS: tuple[str, ...] = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT", "CAM_BACK",
                             "CAM_BACK_LEFT", "CAM_FRONT_LEFT")
 LIDAR = "LIDAR_TOP"

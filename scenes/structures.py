@@ -6,12 +6,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable, Mapping
 
-import cv2
 import numpy as np
 
 from scenes.classes import DETECTION_CLASSES
 from scenes.errors import DataError
 from scenes.geometry import bev_corners, box_corners, intrinsic_to_4x4, invert_rigid, matrix_yaw
+from scenes.images import read_rgb
 
 
 def check_matrix(m, shape: tuple[int, ...], field: str, path=None) -> np.ndarray:
@@ -129,7 +129,8 @@ class Boxes3D:
 class CameraFrame:
     """One camera image of a sample with its calibration and the ego pose at the camera's own timestamp.
 
-    The image is read only when ``image`` is first accessed (cv2, converted BGR -> RGB once).
+    The image is read only when ``image`` is first accessed (strictly, ``scenes.images``: a truncated or
+    corrupt file, or one whose size differs from ``width`` x ``height``, is a DataError naming it).
     """
 
     name: str
@@ -153,7 +154,7 @@ class CameraFrame:
     def image(self) -> np.ndarray:
         """H x W x 3 uint8 RGB."""
         if self._image is None:
-            self._image = self.loader() if self.loader is not None else load_rgb(self.path)
+            self._image = self.loader() if self.loader is not None else read_rgb(self.path, (self.width, self.height))
         return self._image
 
     def lidar2cam(self, lidar2ego: np.ndarray, lidar_ego2global: np.ndarray) -> np.ndarray:
@@ -164,19 +165,6 @@ class CameraFrame:
     def lidar2img(self, lidar2ego: np.ndarray, lidar_ego2global: np.ndarray) -> np.ndarray:
         """4x4 intrinsic @ lidar2cam: maps LiDAR points to (u*z, v*z, z, 1)."""
         return intrinsic_to_4x4(self.intrinsic) @ self.lidar2cam(lidar2ego, lidar_ego2global)
-
-
-def load_rgb(path: Path | str | None) -> np.ndarray:
-    """Read an image file as H x W x 3 uint8 RGB, with an error naming the file when it cannot."""
-    if path is None:
-        raise DataError(None, "image", "camera frame has neither a path nor a loader")
-    p = Path(path)
-    if not p.is_file():
-        raise DataError(p, "image", "image file not found")
-    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-    if img is None:
-        raise DataError(p, "image", "cannot decode image")
-    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
 @dataclass

@@ -6,7 +6,18 @@ from typing import Any
 
 from scenes.errors import DataError, UnknownTokenError
 from scenes.fileio import read_json
-from scenes.schema import TABLES, check_record
+from scenes.schema import EMPTY_ALLOWED, REFERENCES, TABLES, check_record
+
+
+def version_dir(dataroot: str | Path, version: str) -> Path:
+    """``dataroot/version``, checked: a missing data root is reported as such, not as a missing file in it."""
+    root = Path(dataroot)
+    if not root.is_dir():
+        raise DataError(root, "dataroot", "data root not found: no such folder (check --data / data.dataroot)")
+    folder = root / version
+    if not folder.is_dir():
+        raise DataError(folder, "version", f"dataset version {version!r} not found under {root}")
+    return folder
 
 
 class NuScenesTables:
@@ -18,9 +29,7 @@ class NuScenesTables:
     def __init__(self, dataroot: str | Path, version: str):
         self.dataroot = Path(dataroot)
         self.version = version
-        self.table_root = self.dataroot / version
-        if not self.table_root.is_dir():
-            raise DataError(self.table_root, "version", f"dataset version {version!r} not found under {self.dataroot}")
+        self.table_root = version_dir(self.dataroot, version)
         self._tables: dict[str, list[dict[str, Any]]] = {}
         self._index: dict[str, dict[str, int]] = {}
 
@@ -56,6 +65,23 @@ class NuScenesTables:
         except KeyError:
             raise UnknownTokenError(self.path(name), f"{name}.token",
                                     f"unknown token {token!r}") from None
+
+    def check_references(self) -> None:
+        """Every token field names a record of its target table (``schema.REFERENCES``).
+
+        The error names the referencing record and field (``sample_data[<token>].ego_pose_token``) and the
+        table that lacks the token. Pairs whose table files are absent (e.g. no visibility.json) are skipped.
+        """
+        for (name, fld), target in REFERENCES.items():
+            if not (self.path(name).is_file() and self.path(target).is_file()):
+                continue
+            known = self.index(target)
+            for r in self.table(name):
+                value = r[fld]
+                for tok in value if isinstance(value, list) else (value,):
+                    if tok not in known and not (tok == "" and fld in EMPTY_ALLOWED):
+                        raise UnknownTokenError(self.path(name), f"{name}[{r['token']}].{fld}",
+                                                f"unknown {target} token {tok!r} (no record of {self.path(target)})")
 
     def has(self, name: str, token: str) -> bool:
         return token in self.index(name)

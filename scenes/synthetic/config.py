@@ -11,6 +11,7 @@ from typing import Iterable, Mapping
 
 from scenes.classes import DETECTION_CLASSES
 from scenes.config import ConfigError, build, config_hash, load_config, require, to_dict  # noqa: F401
+from scenes.fileio import MAX_RING
 
 # nuScenes trainval annotation shares of the 10 detection classes (per cent, rounded). Car dominates,
 # then pedestrian, barrier, traffic cone and truck; the other five are rare.
@@ -58,7 +59,8 @@ class LidarConfig:
     ego_body: bool = True               # the ego roof shadows the low rings (their hits fall within 1 m)
 
     def __post_init__(self):
-        _check(self.rings >= 1, "rings", "must be >= 1")
+        # the written ring index must pass the reader's layout check (scenes.fileio.MAX_RING)
+        _check(1 <= self.rings <= MAX_RING + 1, "rings", f"must be in 1..{MAX_RING + 1}")
         _check(self.azimuth_steps >= 8, "azimuth_steps", "must be >= 8")
         _check(-90 < self.elevation_min_deg < self.elevation_max_deg < 90, "elevation_max_deg",
                "need -90 < elevation_min_deg < elevation_max_deg < 90")

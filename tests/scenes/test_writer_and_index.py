@@ -1,8 +1,10 @@
 """The writer is deterministic; the reader's index is built once and then served from its cache."""
 from __future__ import annotations
 
+import dataclasses
 import filecmp
 
+import numpy as np
 import pytest
 
 import scenes.index
@@ -26,13 +28,16 @@ def test_same_seed_gives_byte_identical_dataset(tmp_path):
 
 def test_index_is_cached(fixture_root, tmp_path, monkeypatch):
     first = NuScenesReader(fixture_root, "v1.0-fixture", cache_dir=tmp_path)
-    assert list(tmp_path.glob("index-*.pkl"))
+    assert list(tmp_path.glob("index-*.npz"))
 
     def boom(*a, **k):
         raise AssertionError("index rebuilt although the cache is valid")
     monkeypatch.setattr(scenes.index, "build_index", boom)
     second = NuScenesReader(fixture_root, "v1.0-fixture", cache_dir=tmp_path)
     assert second.sample_tokens == first.sample_tokens
+    for f in dataclasses.fields(first.index):  # the pickle-free cache round-trips every field exactly
+        a, b = getattr(first.index, f.name), getattr(second.index, f.name)
+        assert (np.array_equal(a, b, equal_nan=a.dtype.kind == "f") if isinstance(a, np.ndarray) else a == b), f.name
 
 
 def test_reader_does_not_open_images_or_points_until_asked(fixture_root, tmp_path, monkeypatch):
