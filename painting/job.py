@@ -24,7 +24,7 @@ from tqdm import tqdm
 from painting.config import PaintConfig
 from painting.paint import paint_with_config, set_threads
 from painting.sources import ScoreSource
-from painting.store import (JOURNAL_DIR, MANIFEST, _read_manifest, make_header, merged_samples,
+from painting.store import (JOURNAL_DIR, MANIFEST, _read_manifest, empty_samples, make_header, merged_samples,
                             remove_stale_temporaries, store_lock, write_manifest, write_sample_file)
 from painting.views import views_from_sample
 from scenes.errors import DataError
@@ -113,6 +113,7 @@ class JobReport:
     config_hash: str
     manifest: Path
     tokens_painted: list[str] = field(default_factory=list)
+    empty: list[str] = field(default_factory=list)   # finished samples left with 0 points by min_distance
 
 
 def paint_sample(sample: Sample, source: ScoreSource, config: PaintConfig) -> np.ndarray:
@@ -182,7 +183,8 @@ def _start(root: Path, header: dict[str, Any], mine: list[str]) -> dict[str, dic
         return manifest["samples"]
 
 
-def _finish(root: Path, chash: str, journal: Path) -> None:
+def _finish(root: Path, chash: str, journal: Path) -> list[str]:
+    """Under the lock: fold the journal into the manifest; returns the store's empty samples."""
     with store_lock(root):
         manifest = _read_manifest(root)
         if manifest["config_hash"] != chash:
@@ -192,14 +194,15 @@ def _finish(root: Path, chash: str, journal: Path) -> None:
         manifest["samples"] = merged_samples(root, manifest)
         write_manifest(root, manifest)
         journal.unlink(missing_ok=True)
+        return empty_samples(manifest["samples"])
 
 
 def run_job(job: PaintJob) -> JobReport:
     """Paint the job's shard of its split (module docstring)."""
     t0 = time.perf_counter()
     root = Path(job.out)
+    dataset = job.dataset.open()   # first: a wrong dataroot is reported as such, not as a source's missing file
     source = job.source_factory()
-    dataset = job.dataset.open()
     spec = job.dataset
     header = make_header(spec.dataroot, spec.version, spec.split, spec.nsweeps, spec.min_distance, spec.cameras,
                          source.describe(), job.paint.to_dict(), dataset.tokens)
@@ -236,6 +239,6 @@ def run_job(job: PaintJob) -> JobReport:
         journal.close()
         bar.close()
         _WORKER.clear()
-    _finish(root, chash, journal_path)
+    report.empty = _finish(root, chash, journal_path)
     report.seconds = time.perf_counter() - t0
     return report

@@ -27,6 +27,7 @@ from scenes.errors import DataError
 from scenes.fileio import atomic_write_bytes, atomic_write_json, read_json
 from scenes.masks import MaskIndex, masks_path
 from scenes.structures import Sample
+from scenes.tables import version_dir
 
 SCORE_DIR_FORMAT = "lidarpaint-score-maps"
 SCORE_DIR_VERSION = 1
@@ -100,6 +101,7 @@ class OracleSource:
     def __init__(self, dataroot: str | Path, version: str, stride: int = 1):
         if stride < 1:
             raise DataError(None, "stride", f"must be >= 1, got {stride}")
+        version_dir(dataroot, version)
         self.path = masks_path(dataroot, version)
         if not self.path.is_file():
             raise DataError(self.path, "instance masks", "the oracle needs the ground-truth masks file")

@@ -9,7 +9,8 @@ Layout of a store ``ROOT``:
   gives the same bytes.
 - ``ROOT/manifest.json``: format, dataset (dataroot, version, split, nsweeps, min_distance, cameras),
   source description, paint config, ``config_hash``, the split's sample tokens, and per finished sample
-  its file, sha256, point count and size. It holds no time or host, so reruns reproduce it byte for byte.
+  its file, sha256, point count and size; ``empty_samples`` lists the finished samples with 0 points (valid
+  clouds that the min_distance filter emptied). It holds no time or host, so reruns reproduce it byte for byte.
 - ``ROOT/journal/<shard>.jsonl``: while a job runs, one line per finished sample (appended after the
   sample's file is atomically in place); folded into the manifest, under ``ROOT/.lock``, when the job
   ends, then removed. A reader merges journals too, so a killed job's finished samples stay readable.
@@ -174,8 +175,15 @@ def store_lock(root: Path) -> Iterator[None]:
             fcntl.flock(f.fileno(), fcntl.LOCK_UN)
 
 
+def empty_samples(samples: Mapping[str, Mapping[str, Any]]) -> list[str]:
+    """Finished samples with no points: valid clouds that the min_distance filter emptied."""
+    return [t for t, r in samples.items() if r["num_points"] == 0]
+
+
 def write_manifest(root: Path, manifest: Mapping[str, Any]) -> None:
-    atomic_write_bytes(root / MANIFEST, (json.dumps(manifest, indent=1) + "\n").encode())
+    """Write the manifest with its ``empty_samples`` list kept in step with its samples."""
+    out = {**manifest, "empty_samples": empty_samples(manifest["samples"])}
+    atomic_write_bytes(root / MANIFEST, (json.dumps(out, indent=1) + "\n").encode())
 
 
 # ------------------------------------------------------------------------------------------ reading

@@ -139,11 +139,16 @@ def main(argv=None) -> int:
         report = run_job(job)
         summary = {"out": str(Path(args.out).resolve()), "samples": report.total, "shard_samples": report.shard_tokens,
                    "skipped": report.skipped, "painted": report.painted, "config_hash": report.config_hash,
-                   "wall_s": round(report.seconds, 2)}
+                   "empty_samples": len(report.empty), "wall_s": round(report.seconds, 2)}
         if args.preview:
             summary["preview"] = str(write_preview(spec, Path(args.out), Path(args.preview), args.preview_token,
                                                    cfg.min_depth))
         print(json.dumps(summary))
+        if report.empty:
+            print(f"note: {len(report.empty)} sample(s) hold no points after dropping those within "
+                  f"{spec.min_distance} m (|x| and |y|); they are stored empty and listed in the manifest's "
+                  f"empty_samples: {', '.join(report.empty[:5])}{' ...' if len(report.empty) > 5 else ''}",
+                  file=sys.stderr)
     except (DataError, ConfigError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
