@@ -3,11 +3,14 @@
 
 Resumable and reproducible: a scene's files and part are deterministic functions of (config, seed,
 scene index), every file is written atomically, and a finished scene's part is only reused when its
-config digest matches, so a killed run re-run gives the same bytes as an uninterrupted one. The tables
+config digest matches and every file it names still has the size and sha256 the part records (a damaged
+or deleted file makes the scene regenerate), so a killed run re-run gives the same bytes as an
+uninterrupted one. The tables
 are written once all parts exist (by whichever shard finishes last; writes are atomic and identical).
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import multiprocessing as mp
 import os
@@ -47,14 +50,33 @@ def _check_manifest(out: Path, cfg: WorldConfig, seed: int) -> None:
         atomic_write_json(path, want, indent=1)
 
 
-def _part_done(path: Path, digest: str) -> bool:
+def _file_records(out: Path, tables: dict) -> dict[str, list]:
+    """{relative file: [bytes, sha256]} of every file a scene's records name (point clouds, images, maps)."""
+    names = [r["filename"] for t in ("sample_data", "map") for r in tables.get(t, [])]
+    return {n: [(out / n).stat().st_size, hashlib.sha256((out / n).read_bytes()).hexdigest()] for n in names}
+
+
+def _files_intact(out: Path, files: dict) -> bool:
+    """Whether every recorded file exists with its recorded size and hash (size first: it is free)."""
+    for name, (size, digest) in files.items():
+        p = out / name
+        if not p.is_file() or p.stat().st_size != size:
+            return False
+    return all(hashlib.sha256((out / n).read_bytes()).hexdigest() == d for n, (_, d) in files.items())
+
+
+def _part_done(out: Path, path: Path, digest: str) -> bool:
+    """A finished scene: its part has this config digest and its files are intact (else it is regenerated)."""
     if not path.is_file():
         return False
     try:
         with open(path, "rb") as f:
-            return json.load(f).get("digest") == digest
+            part = json.load(f)
     except (json.JSONDecodeError, OSError):
         return False
+    if not isinstance(part, dict) or part.get("digest") != digest or not isinstance(part.get("files"), dict):
+        return False  # parts written before file records existed cannot be checked: regenerate them
+    return _files_intact(out, part["files"])
 
 
 def _work(args, debug: bool = False) -> dict:
@@ -63,6 +85,7 @@ def _work(args, debug: bool = False) -> dict:
     part = generate_scene(cfg, seed, index, out, VERSION, debug=debug)
     extra = {k: part.pop(k) for k in ("debug", "world") if k in part}
     part["digest"] = cfg.digest()
+    part["files"] = _file_records(Path(out), part["tables"])
     timing = {k: part["stats"].pop(k) for k in ("seconds", "cpu_seconds")}  # keep the part deterministic
     atomic_write_json(part_path(Path(out), cfg, index), part, indent=None)
     return {"name": part["name"], **timing, **part["stats"], **extra}
@@ -102,7 +125,7 @@ def generate_dataset(cfg: WorldConfig, seed: int, out: str | Path, workers: int 
         sweep_leftovers(out)
     digest = cfg.digest()
     mine = [i for i in range(cfg.num_scenes) if i % shard[1] == shard[0]]
-    todo = [i for i in mine if not _part_done(part_path(out, cfg, i), digest)]
+    todo = [i for i in mine if not _part_done(out, part_path(out, cfg, i), digest)]
     jobs = [(cfg.to_dict(), int(seed), i, str(out)) for i in todo]
     stats = []
     bar = tqdm(total=len(mine), initial=len(mine) - len(todo), desc=f"world {cfg.name}", unit="scene",
@@ -118,7 +141,8 @@ def generate_dataset(cfg: WorldConfig, seed: int, out: str | Path, workers: int 
             stats.append(_work(j, debug))
             bar.update(1)
     bar.close()
-    done = all(_part_done(part_path(out, cfg, i), digest) for i in range(cfg.num_scenes))
+    # this shard's scenes were just checked or made; only the other shards' parts need a look
+    done = all(i in mine or _part_done(out, part_path(out, cfg, i), digest) for i in range(cfg.num_scenes))
     if done:
         merge_parts(cfg, seed, out)
     return {"generated": sorted(stats, key=lambda s: s["name"]), "tables_written": done,
