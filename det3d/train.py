@@ -26,7 +26,7 @@ from det3d.model import CenterPoint
 from det3d.structures import collate
 from scenes.config import config_diff
 from scenes.errors import DataError
-from scenes.fileio import atomic_save, atomic_write_bytes
+from scenes.fileio import atomic_save, atomic_write_bytes, read_checkpoint
 
 CHECKPOINT_FORMAT = 1
 CHECKPOINT = "checkpoint.pt"
@@ -63,10 +63,10 @@ def save_checkpoint(path: Path, model: CenterPoint, opt, sched, epoch: int, step
 
 
 def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
+    """A det3d checkpoint, read with ``weights_only=True``; a file that is not one is a DataError naming it."""
     path = Path(path)
-    if not path.is_file():
-        raise DataError(path, "checkpoint", "file not found")
-    state = torch.load(path, map_location=map_location, weights_only=True)
+    state = read_checkpoint(path, lambda p: torch.load(p, map_location=map_location, weights_only=True),
+                            "det3d checkpoint", ("format", "model", "config"))
     if state.get("format") != CHECKPOINT_FORMAT:
         raise DataError(path, "format", f"expected checkpoint format {CHECKPOINT_FORMAT}, got {state.get('format')}")
     return state

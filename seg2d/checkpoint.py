@@ -12,7 +12,7 @@ from typing import Any
 
 import torch
 
-from scenes.fileio import atomic_path
+from scenes.fileio import atomic_path, read_checkpoint
 
 from .config import Seg2DConfig
 from .config_io import config_from_dict, config_to_dict
@@ -62,7 +62,9 @@ def save_checkpoint(
 
 
 def load_payload(path: str | Path, device: str | torch.device = "cpu") -> dict[str, Any]:
-    return torch.load(path, map_location=device, weights_only=True)
+    """The checkpoint's payload; a file that is not a seg2d checkpoint is a DataError naming it."""
+    return read_checkpoint(path, lambda p: torch.load(p, map_location=device, weights_only=True),
+                           "seg2d checkpoint", ("state_dict", "config"))
 
 
 def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tuple[LWSISModel, Seg2DConfig]:

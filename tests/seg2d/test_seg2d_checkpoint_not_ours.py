@@ -1,0 +1,43 @@
+"""A file that is not a seg2d checkpoint is a DataError naming the path and what was expected; no code runs."""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+import torch
+
+from scenes.errors import DataError
+from seg2d.checkpoint import load_checkpoint
+
+
+class _Plant:
+    def __init__(self, marker: Path):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_pickled_os_system_is_refused_naming_the_file(tmp_path):
+    path, marker = tmp_path / "seg.pt", tmp_path / "code-ran"
+    torch.save({"state_dict": _Plant(marker), "config": {}}, path)
+    with pytest.raises(DataError) as e:
+        load_checkpoint(path)
+    msg = str(e.value)
+    assert e.value.path == str(path) and "seg2d checkpoint" in msg and "weights_only=False" not in msg
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("payload, message", [([1, 2], "holds a list"), ({"model": {}}, "lacks")])
+def test_foreign_payloads(tmp_path, payload, message):
+    path = tmp_path / "seg.pt"
+    torch.save(payload, path)
+    with pytest.raises(DataError, match=message) as e:
+        load_checkpoint(path)
+    assert e.value.path == str(path)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(DataError, match="seg2d checkpoint not found"):
+        load_checkpoint(tmp_path / "nope.pt")
