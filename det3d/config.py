@@ -15,10 +15,10 @@ from typing import Any, Iterable, Mapping
 from scenes.classes import DETECTION_CLASSES
 from scenes.config import ConfigError, build, load_config, require as _require, to_dict
 
-RAW_CHANNELS = 5          # x, y, z, intensity, time_lag (CONVENTIONS.md)
+RAW_CHANNELS = 5          # x, y, z, intensity, time_lag (docs/CONVENTIONS.md, "Points")
 PAINTED_CHANNELS = 16     # the same 5, then background + 10 class scores
 
-# CenterPoint's nuScenes task groups (ANCHORS.md): one heatmap head per group.
+# CenterPoint's nuScenes task groups (its released nuScenes configs): one heatmap head per group.
 NUSCENES_TASKS: tuple[tuple[str, ...], ...] = (
     ("car",), ("truck", "construction_vehicle"), ("bus", "trailer"), ("barrier",),
     ("motorcycle", "bicycle"), ("pedestrian", "traffic_cone"),
@@ -192,7 +192,8 @@ class DecodeConfig:
 
 @dataclass(frozen=True)
 class AugmentConfig:
-    """Training augmentation (ANCHORS.md CenterPoint defaults). ``gt_sample_counts``: class -> how many
+    """Training augmentation, CenterPoint's nuScenes defaults (GT sampling from boxes with >= 5 points, flips in
+    x and y, rotation +-pi/4, scale [0.9, 1.1], translation sigma 0.5 m). ``gt_sample_counts``: class -> how many
     objects a training cloud should hold after pasting (only the shortfall is pasted)."""
 
     gt_sampling: bool = True

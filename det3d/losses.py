@@ -1,6 +1,6 @@
 """CenterPoint's losses as sums and counts, so the caller can normalise over the global batch.
 
-Focal loss on the clamped sigmoid (ANCHORS.md): positives ``(1 - p)^2 log p`` at the peak cells,
+CenterPoint's focal loss on the clamped sigmoid: positives ``(1 - p)^2 log p`` at the peak cells,
 negatives ``(1 - y)^4 p^2 log(1 - p)`` over every cell; the loss is ``-(pos + neg) / max(num_objects, 1)``.
 Regression: L1 between the predictions gathered at the peak cells and the targets, per channel, masked
 where a target is unknown (nan velocity), normalised by that channel's number of valid targets and

@@ -1,4 +1,4 @@
-"""The one place that knows spconv 2.3.8's CPU quirks (ANCHORS.md, "spconv 2.3.8 on CPU").
+"""The one place that knows spconv 2.3.8's CPU quirks (det3d/README.md lists them).
 
 Everything in det3d that builds a sparse conv goes through :func:`sparse_conv` / :func:`subm_conv`, and
 importing this module installs the CPU shim, so no other file has to know about either quirk.
@@ -10,7 +10,7 @@ importing this module installs the CPU shim, so no other file has to know about 
 2. In eval mode spconv fuses bias and activation into the conv, and the CPU path asserts
    ``features.is_cuda`` ("cpu don't support act and bias"). Our sparse convs are therefore always
    ``bias=False`` followed by BatchNorm, which also is what CenterPoint's sparse blocks do.
-3. Found here (not in ANCHORS.md): with more than one torch intra-op thread, the CPU gather-GEMM-
+3. Found here (not reported upstream): with more than one torch intra-op thread, the CPU gather-GEMM-
    scatter of ``ops.indice_conv`` / ``ops.indice_conv_backward`` intermittently returns wrong sums
    (``SpconvOps.scatter_add_cpu`` races: errors of the order of the values themselves, see
    tests/det3d/test_det3d_model.py). The CPU path therefore runs those two ops with one intra-op

@@ -1,6 +1,6 @@
 """CenterPoint training targets: Gaussian heatmaps and per-object regression targets, per task group.
 
-Per box (ANCHORS.md): its centre in feature cells is ``c = (xy - range_min) / voxel / stride``; the peak
+Per box (CenterPoint's rule): its centre in feature cells is ``c = (xy - range_min) / voxel / stride``; the peak
 is drawn at the integer cell ``floor(c)`` and the offset target is the fractional part ``c - floor(c)``;
 the Gaussian radius is CornerNet's for the box's (l, w) in cells at ``min_overlap``, at least
 ``min_radius``. Regression targets, in :data:`det3d.config.REG_CHANNELS` order: offset (2), z (1),

@@ -37,7 +37,7 @@ SAMPLE_JSON = "sample-json"   # the ``version`` of a folder holding one exported
 @dataclass(frozen=True)
 class DatasetSpec:
     """Which samples to paint: a nuScenes-schema dataset split, or (version ``sample-json``) the single
-    exported keyframe in ``dataroot/sample.json`` as in shared/realdata."""
+    exported keyframe in ``dataroot/sample.json`` as in tests/data/nuscenes_sample."""
 
     dataroot: str
     version: str

@@ -1,6 +1,6 @@
 """The paint op: every LiDAR point gets the class scores of the pixel it lands on, in every camera.
 
-Output (CONVENTIONS.md): float32 [N, 5 + 11] = the 5 raw channels, then [background, car, ..., barrier].
+Output (docs/CONVENTIONS.md, "Points"): float32 [N, 5 + 11] = the 5 raw channels, then [background, car, ..., barrier].
 A point is *seen* by a camera when its camera depth exceeds ``min_depth`` (no point behind or at a camera is
 ever painted), its pixel floor(uv + 0.5) lies inside the image, its map pixel's scores are valid, and (with
 the occlusion filter on) the camera's dilated z-buffer has no much nearer surface at that pixel. Each seen

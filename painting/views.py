@@ -2,7 +2,7 @@
 
 The projection is the 4x4 ``lidar2img`` for the keyframe LiDAR pose, i.e. ``Sample.lidar2img(name)``: the
 full chain LiDAR -> ego(t_lidar) -> global -> ego(t_cam) -> camera -> image, with the ego pose at the
-camera's own timestamp (CONVENTIONS.md). The merged sweep points are already in the keyframe LiDAR frame
+camera's own timestamp (docs/CONVENTIONS.md, "Frames and transforms"). The merged sweep points are already in the keyframe LiDAR frame
 (compensated through the global frame), so the same matrix follows LiDAR -> ego(t_sweep) -> global ->
 ego(t_cam) -> camera for every static point of every sweep.
 

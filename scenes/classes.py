@@ -1,7 +1,7 @@
 """The 10 nuScenes detection classes and the devkit's mapping from the 23 nuScenes categories."""
 from __future__ import annotations
 
-# The devkit's order (CONVENTIONS.md); label ids 0..9 follow it.
+# The devkit's order (docs/CONVENTIONS.md); label ids 0..9 follow it.
 DETECTION_CLASSES: tuple[str, ...] = (
     "car", "truck", "bus", "trailer", "construction_vehicle",
     "pedestrian", "motorcycle", "bicycle", "traffic_cone", "barrier",
@@ -9,7 +9,7 @@ DETECTION_CLASSES: tuple[str, ...] = (
 NUM_CLASSES = len(DETECTION_CLASSES)
 CLASS_TO_ID: dict[str, int] = {name: i for i, name in enumerate(DETECTION_CLASSES)}
 
-# Painted score channels: background first, then the classes (CONVENTIONS.md).
+# Painted score channels: background first, then the classes (docs/CONVENTIONS.md).
 SCORE_CHANNELS: tuple[str, ...] = ("background",) + DETECTION_CLASSES
 NUM_SCORE_CHANNELS = len(SCORE_CHANNELS)
 

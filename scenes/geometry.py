@@ -1,6 +1,6 @@
 """Rigid transforms, quaternions, box corners, points-in-boxes and camera projection.
 
-Conventions (CONVENTIONS.md): quaternions are [w, x, y, z]; boxes have size [w, l, h] and a yaw about +z of
+Conventions (docs/CONVENTIONS.md): quaternions are [w, x, y, z]; boxes have size [w, l, h] and a yaw about +z of
 the length axis measured from +x; 4x4 matrices map column vectors (p' = T @ p).
 """
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Read a single exported keyframe (``sample.json`` + ``LIDAR_TOP.pcd.bin`` + ``CAM_*.jpg``) as a ``Sample``.
 
-This is the layout of ``../shared/realdata/nuscenes_sample``: calibration as 4x4 matrices, boxes in the
+This is the layout of ``tests/data/nuscenes_sample``: calibration as 4x4 matrices, boxes in the
 LiDAR frame, and the devkit's per-camera 2D boxes. See that folder's README for the field meanings.
 """
 from __future__ import annotations

@@ -32,7 +32,7 @@ class Boxes3D:
 
     centers [N, 3] geometric centres; sizes [N, 3] as [w, l, h]; yaws [N] about +z of the length axis
     from +x; velocities [N, 2] m/s (nan where the annotation cannot give one, as in nuScenes); labels [N]
-    detection class ids (CONVENTIONS.md order); num_lidar_pts / num_radar_pts [N]; tokens [N]
+    detection class ids (docs/CONVENTIONS.md order); num_lidar_pts / num_radar_pts [N]; tokens [N]
     sample_annotation tokens ("" for predictions); attributes [N] attribute names ("" if none);
     scores [N] (1 for ground truth).
     """

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Benchmark the paint op against a straightforward per-camera numpy reference, in one process.
 
-    scripts/bench_painting.py [--data ../shared/realdata/nuscenes_sample] [--threads 2] [--strides 4,1] [--runs 7]
+    scripts/bench_painting.py [--data tests/data/nuscenes_sample] [--threads 2] [--strides 4,1] [--runs 7]
 
 The real keyframe stands in for a 10-sweep cloud by repetition, two ways: "raw x10" (all 34,688 points,
 min_distance 0, 8,274 of them self-hits within 1 m of the sensor: 346,880 points) and "reader x13" (the
@@ -28,7 +28,7 @@ from painting.config import OcclusionConfig  # noqa: E402
 from painting.paint import zbuffer_cells  # noqa: E402
 from painting.views import CameraView, views_from_sample  # noqa: E402
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "realdata" / "nuscenes_sample"
+REAL = Path(__file__).resolve().parents[1] / "tests" / "data" / "nuscenes_sample"
 F32 = np.float32
 
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Segmenter throughput on the benchmark world: training images/s and inference images/s per variant.
 
-    scripts/bench_seg2d.py --data /work/data/benchmark [--variants boxinst lwsis] [--threads 2] \
+    scripts/bench_seg2d.py --data data/benchmark [--variants boxinst lwsis] [--threads 2] \
         [--steps 10] [--set train.image_scale=0.5] [--ckpt lwsis=runs/seg2d/lwsis_s0/model_final.pt]
 
 Prints one JSON object: the machine's pace (a float32 matmul reference, GFLOP/s, measured in the same

@@ -2,7 +2,7 @@
 """Write box-shaped score maps for the exported real keyframe (one-hot class inside each devkit 2D box,
 the nearest box on top, background elsewhere) as a score-map directory for scripts/paint_dataset.py --scores.
 
-    scripts/box_score_maps.py --data ../shared/realdata/nuscenes_sample --out /tmp/box_scores [--stride 1]
+    scripts/box_score_maps.py --data tests/data/nuscenes_sample --out runs/box_scores [--stride 1]
 """
 from __future__ import annotations
 

@@ -8,7 +8,7 @@
 Score sources: --seg a seg2d checkpoint (seg2d.inference.SegmenterScoreSource, torch); --oracle the ground-truth
 masks DATAROOT/VERSION/instance_masks.json (the "oracle painting" row only); --scores a score-map directory
 (painting.sources: DIR/score_maps.json + DIR/<camera sample_data token>.npy float16 (11, h, w)).
---data may also be a folder holding one exported keyframe (sample.json, as ../shared/realdata/nuscenes_sample);
+--data may also be a folder holding one exported keyframe (sample.json, as tests/data/nuscenes_sample);
 then --version/--split are not needed and nsweeps is 1.
 
 Resumable: rerun the same command after a kill; finished samples whose configuration hash matches are skipped and

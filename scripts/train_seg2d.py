@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Train the LWSIS weak instance segmenter (one ablation variant) on a nuScenes-schema dataset.
 
-    scripts/train_seg2d.py --config configs/seg2d/lwsis.yaml --data /work/data/benchmark \
+    scripts/train_seg2d.py --config configs/seg2d/lwsis.yaml --data data/benchmark \
         --version v1.0-synthetic --split synthetic_train --out runs/seg2d/lwsis_s0 [--seed 0] [--resume] \
         [--device cuda] [--set train.iterations=500] [--threads 2]
 

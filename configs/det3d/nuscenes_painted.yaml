@@ -1,4 +1,4 @@
-# CenterPoint VoxelNet on real nuScenes, the paper's settings (ANCHORS.md "CenterPoint"), painted points.
+# CenterPoint VoxelNet on real nuScenes, the paper's settings (CenterPoint's nuScenes VoxelNet config; det3d/README.md), painted points.
 # nuscenes_raw.yaml differs only in points.channels (5). Needs --painted DIR (a painting store).
 # A GPU is expected: python scripts/train_det3d.py --config configs/det3d/nuscenes_raw.yaml --device cuda ...
 name: nuscenes_painted

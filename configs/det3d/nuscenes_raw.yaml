@@ -1,4 +1,4 @@
-# CenterPoint VoxelNet on real nuScenes, the paper's settings (ANCHORS.md "CenterPoint"), raw points.
+# CenterPoint VoxelNet on real nuScenes, the paper's settings (CenterPoint's nuScenes VoxelNet config; det3d/README.md), raw points.
 # nuscenes_painted.yaml differs only in points.channels (16: the 5 raw channels + 11 painted scores).
 # A GPU is expected: python scripts/train_det3d.py --config configs/det3d/nuscenes_raw.yaml --device cuda ...
 name: nuscenes_raw

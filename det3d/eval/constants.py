@@ -11,7 +11,7 @@ import math
 from types import MappingProxyType
 from typing import Mapping
 
-# The 10 detection classes, in the devkit's order; ids 0..9 (CONVENTIONS.md) follow it.
+# The 10 detection classes, in the devkit's order; ids 0..9 (docs/CONVENTIONS.md) follow it.
 DETECTION_NAMES: tuple[str, ...] = (
     "car", "truck", "bus", "trailer", "construction_vehicle",
     "pedestrian", "motorcycle", "bicycle", "traffic_cone", "barrier",

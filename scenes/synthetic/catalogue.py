@@ -1,6 +1,6 @@
 """The object catalogue: a mesh from primitives for each detection class and each distractor.
 
-Sizes follow the nuScenes per-class means (ANCHORS.md) with per-class spread. Shapes are chosen so the
+Sizes follow the nuScenes per-class mean sizes (the anchor sizes of public nuScenes detection configs) with per-class spread. Shapes are chosen so the
 confusable pairs stay confusable in a sparse point cloud (a bin is pedestrian-sized, a bollard cone-sized,
 a container truck-sized, a low wall barrier-high) while the parts and materials that tell them apart in
 the cameras differ: a bus's livery and window band vs a truck's cab and ribbed box vs a trailer's bare
@@ -20,7 +20,7 @@ from scenes.synthetic import shapes as S
 from scenes.synthetic.materials import pick
 from scenes.synthetic.mesh import PartMesh, Swing
 
-# mean [l, w, h] (ANCHORS.md) and relative spread per class
+# mean [l, w, h] (nuScenes per-class means, as public detection configs use for anchors) and relative spread per class
 MEAN_LWH = {"car": (4.61, 1.95, 1.72), "truck": (6.74, 2.46, 2.73), "bus": (11.19, 2.94, 3.47),
             "trailer": (12.01, 2.87, 3.82), "construction_vehicle": (6.38, 2.73, 3.13),
             "pedestrian": (0.73, 0.66, 1.76), "motorcycle": (2.10, 0.76, 1.44), "bicycle": (1.68, 0.60, 1.27),

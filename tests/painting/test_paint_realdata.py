@@ -1,4 +1,4 @@
-"""Painting the real nuScenes keyframe (../shared/realdata) with box-shaped score maps from its devkit 2D boxes.
+"""Painting the real nuScenes keyframe (tests/data/nuscenes_sample) with box-shaped score maps from its devkit 2D boxes.
 
 Aggregation (stated precisely): a 3D box is *visible* when the devkit exported a 2D box for it in some camera
 (matched by class, projected centre and depth), and *unoccluded* when none of its 2D boxes overlaps a nearer
