@@ -1,5 +1,5 @@
-#!/usr/bin/env python
-"""Benchmark the detector on CPU: training samples/s, inference ms/frame, and where the time goes.
+#!/usr/bin/env python3
+r"""Benchmark the detector on CPU: training samples/s, inference ms/frame, and where the time goes.
 
     scripts/bench_det3d.py --data DATAROOT --version v1.0-synthetic --split synthetic_train \
         [--config configs/det3d/synthetic_raw.yaml] [--samples 24] [--steps 12] [--val-frames 12]

@@ -1,3 +1,4 @@
+#!/usr/bin/env python3
 """Benchmark: our nuScenes detection metric (det3d.eval) vs the devkit's, same inputs, same process.
 
 A synthetic val-like split: ``--samples`` samples with about 40 GT and 200 predictions each over
@@ -130,12 +131,12 @@ def max_abs_diff(a, b) -> float:
     return 0.0 if a == b else math.inf
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=500)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=5, help="timed runs of our metric (median reported)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
 
     gt, pred = make_split(args.samples, args.seed)
     print(f"{args.samples} samples: {len(gt.boxes)} GT ({len(gt.boxes) / args.samples:.1f}/sample), "

@@ -1,4 +1,4 @@
-#!/usr/bin/env python
+#!/usr/bin/env python3
 """Benchmark the paint op against a straightforward per-camera numpy reference, in one process.
 
     scripts/bench_painting.py [--data tests/data/nuscenes_sample] [--threads 2] [--strides 4,1] [--runs 7]

@@ -1,5 +1,5 @@
-#!/usr/bin/env python
-"""Segmenter throughput on the benchmark world: training images/s and inference images/s per variant.
+#!/usr/bin/env python3
+r"""Segmenter throughput on the benchmark world: training images/s and inference images/s per variant.
 
     scripts/bench_seg2d.py --data data/benchmark [--variants boxinst lwsis] [--threads 2] \
         [--steps 10] [--set train.image_scale=0.5] [--ckpt lwsis=runs/seg2d/lwsis_s0/model_final.pt]

@@ -1,4 +1,4 @@
-#!/usr/bin/env python
+#!/usr/bin/env python3
 """Throughput of the synthetic world generator (keyframes per minute, 10 sweeps + 6 cameras each).
 
     scripts/bench_synthetic.py [--config configs/world/benchmark.yaml] [--scenes 2] [--workers 2] [--full]

@@ -1,4 +1,4 @@
-#!/usr/bin/env python
+#!/usr/bin/env python3
 """Write box-shaped score maps for the exported real keyframe (one-hot class inside each devkit 2D box,
 the nearest box on top, background elsewhere) as a score-map directory for scripts/paint_dataset.py --scores.
 

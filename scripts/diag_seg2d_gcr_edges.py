@@ -1,4 +1,4 @@
-#!/usr/bin/env python
+#!/usr/bin/env python3
 """GCR edge purity on training images: the share of GCR edges that join two nodes with the same LiDAR label.
 
     scripts/diag_seg2d_gcr_edges.py --data runs/benchmark/world [--ckpt runs/.../model_final.pt] [--every 97]

@@ -1,5 +1,5 @@
-#!/usr/bin/env python
-"""Evaluate a nuScenes detection results file with our metric (and, optionally, the official devkit).
+#!/usr/bin/env python3
+r"""Evaluate a nuScenes detection results file with our metric (and, optionally, the official devkit).
 
     scripts/eval_det3d.py --results runs/x/results_val.json --data DATAROOT --version v1.0-trainval \
         --split val --out runs/x/eval [--plots] [--devkit]

@@ -1,4 +1,4 @@
-#!/usr/bin/env python
+#!/usr/bin/env python3
 """Painting accuracy against ground-truth 3D boxes, for each overlap policy with and without the occlusion filter.
 
     scripts/eval_painting.py --data DIR --version V --split S (--oracle | --scores DIR) [--nsweeps 10]

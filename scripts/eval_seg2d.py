@@ -1,5 +1,5 @@
-#!/usr/bin/env python
-"""COCO mask AP of a trained segmenter on a split's ground-truth masks, or the ablation table of many runs.
+#!/usr/bin/env python3
+r"""COCO mask AP of a trained segmenter on a split's ground-truth masks, or the ablation table of many runs.
 
     scripts/eval_seg2d.py --ckpt runs/seg2d/lwsis_s0/model_final.pt --data data/benchmark \
         --version v1.0-synthetic --split synthetic_val --out runs/seg2d/lwsis_s0/eval [--device cuda]

@@ -1,5 +1,5 @@
-#!/usr/bin/env python
-"""Generate a synthetic world in the nuScenes schema (version v1.0-synthetic).
+#!/usr/bin/env python3
+r"""Generate a synthetic world in the nuScenes schema (version v1.0-synthetic).
 
     scripts/make_synthetic.py --config configs/world/tiny.yaml --seed 0 --out data/tiny \
         [--workers K] [--shard i/n] [--preview preview.png] [--set traffic.objects_per_100m=30]

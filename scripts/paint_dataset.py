@@ -1,4 +1,4 @@
-#!/usr/bin/env python
+#!/usr/bin/env python3
 """Paint every sample of a split with camera class scores and write a painted store (painting.store).
 
     scripts/paint_dataset.py --data DIR --version V --split S (--seg CKPT | --oracle | --scores DIR) --out DIR

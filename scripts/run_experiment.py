@@ -1,5 +1,5 @@
-#!/usr/bin/env python
-"""The whole experiment: world -> weak segmenters -> painted clouds -> detectors -> per-class report.
+#!/usr/bin/env python3
+r"""The whole experiment: world -> weak segmenters -> painted clouds -> detectors -> per-class report.
 
     scripts/run_experiment.py --config configs/experiment/quick.yaml --out runs/quick
     scripts/run_experiment.py --config configs/experiment/nuscenes-mini.yaml --out runs/mini \

@@ -1,4 +1,4 @@
-#!/usr/bin/env python
+#!/usr/bin/env python3
 """The seg2d ablation (LWSIS Table 4 layout): train and evaluate each variant for each seed, then gather the table.
 
     scripts/run_seg2d_ablation.py --data runs/benchmark/world --out runs/seg2d_ablation [--seeds 0 1]

@@ -1,5 +1,5 @@
-#!/usr/bin/env python
-"""Train the CenterPoint-style detector on raw or painted clouds, then evaluate it on the val split.
+#!/usr/bin/env python3
+r"""Train the CenterPoint-style detector on raw or painted clouds, then evaluate it on the val split.
 
     scripts/train_det3d.py --config configs/det3d/synthetic_raw.yaml --data DATAROOT --version v1.0-synthetic \
         --train-split synthetic_train --val-split synthetic_val --out runs/det3d_raw

@@ -1,5 +1,5 @@
-#!/usr/bin/env python
-"""Train the LWSIS weak instance segmenter (one ablation variant) on a nuScenes-schema dataset.
+#!/usr/bin/env python3
+r"""Train the LWSIS weak instance segmenter (one ablation variant) on a nuScenes-schema dataset.
 
     scripts/train_seg2d.py --config configs/seg2d/lwsis.yaml --data data/benchmark \
         --version v1.0-synthetic --split synthetic_train --out runs/seg2d/lwsis_s0 [--seed 0] [--resume] \
@@ -7,10 +7,13 @@
 
 DDP: torchrun --nproc_per_node 2 scripts/train_seg2d.py ... (gloo on CPU, NCCL with --device cuda).
 Writes OUT/checkpoint_last.pt (resumable), OUT/log.jsonl, OUT/model_final.pt, OUT/train_summary.json.
+With --max-steps N it stops after N iterations of this call, writes no model_final.pt, prints where it
+stopped and the command that continues (the same one with --resume).
 """
 from __future__ import annotations
 
 import argparse
+import shlex
 import sys
 from pathlib import Path
 
@@ -18,6 +21,27 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from scenes.config import ConfigError  # noqa: E402
 from scenes.errors import DataError  # noqa: E402
+
+
+def continue_command(argv: list[str]) -> str:
+    """The command line that resumes this run: the same arguments, without --max-steps, with --resume."""
+    out, skip = [], False
+    for a in argv:
+        if skip:
+            skip = False
+        elif a == "--max-steps":
+            skip = True
+        elif not a.startswith("--max-steps=") and a != "--resume":
+            out.append(a)
+    return shlex.join(["scripts/train_seg2d.py", *out, "--resume"])
+
+
+def report_stop(path: Path, total: int, argv: list[str]) -> None:
+    """Say where a --max-steps run stopped and how to continue it."""
+    from seg2d.checkpoint import load_payload
+    done = int(load_payload(path).get("iteration", 0))
+    print(f"stopped at iteration {done} of {total} (--max-steps); no model_final.pt yet. Checkpoint: {path}\n"
+          f"continue with: {continue_command(argv)}")
 
 
 def main(argv=None) -> int:
@@ -51,6 +75,9 @@ def main(argv=None) -> int:
         out = Path(args.out or f"runs/seg2d/{cfg.variant}_s{cfg.train.seed}")
         path = train(cfg, DataSource(args.data, args.version, args.split), out, resume=args.resume,
                      device=args.device, cache_dir=args.cache, progress=not args.quiet, max_steps=args.max_steps)
+        if path.name != "model_final.pt":
+            report_stop(path, cfg.train.iterations, sys.argv[1:] if argv is None else list(argv))
+            return 0
     except (ConfigError, DataError, FileExistsError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
