@@ -66,11 +66,15 @@ class MaskWriter:
     def add_mask(self, image_id: int, mask: np.ndarray, label: int, ann_token: str, instance_token: str) -> None:
         if not mask.any():
             return
-        rle = encode_mask(mask)
+        self.add_rle(image_id, encode_mask(mask), label, ann_token, instance_token)
+
+    def add_rle(self, image_id: int, rle: dict, label: int, ann_token: str, instance_token: str) -> None:
+        """Add a mask that is already a compressed COCO RLE (``counts`` str or bytes), without decoding it."""
+        coco = decode_rle_bytes(rle)
         self.annotations.append({
             "id": len(self.annotations) + 1, "image_id": image_id, "category_id": int(label) + 1,
-            "segmentation": rle, "area": float(mask_utils.area(decode_rle_bytes(rle))),
-            "bbox": [float(v) for v in mask_utils.toBbox(decode_rle_bytes(rle))], "iscrowd": 0,
+            "segmentation": {"size": [int(v) for v in rle["size"]], "counts": coco["counts"].decode("ascii")},
+            "area": float(mask_utils.area(coco)), "bbox": [float(v) for v in mask_utils.toBbox(coco)], "iscrowd": 0,
             "sample_annotation_token": ann_token, "instance_token": instance_token})
 
     def extend(self, other: "MaskWriter") -> None:
