@@ -66,7 +66,9 @@ def read_json(path: str | os.PathLike, what: str = "file") -> Any:
         with open(path, "rb") as f:
             return json.load(f)
     except json.JSONDecodeError as e:
-        raise DataError(path, what, f"invalid JSON: {e}") from e
+        raise DataError(path, what, f"invalid JSON: {e}") from None
+    except UnicodeDecodeError as e:  # json.load of bytes decodes them first
+        raise DataError(path, what, f"invalid JSON: not UTF-8 text ({e.reason} at byte {e.start})") from None
 
 
 def resolve_under(root: str | os.PathLike, relpath: str, field: str, source: str | os.PathLike | None = None) -> Path:

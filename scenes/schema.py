@@ -1,6 +1,7 @@
 """The nuScenes v1.0 table schema: which tables exist and which fields each record must carry."""
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from scenes.errors import DataError
@@ -64,6 +65,11 @@ CAMERAS: tuple[str, ...] = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT", "C
 LIDAR = "LIDAR_TOP"
 
 
+def _finite_number(v: Any) -> bool:
+    """A JSON number that is not NaN or infinite (Python's json accepts NaN and Infinity literals)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def check_record(table: str, record: Any, source: str) -> None:
     """Raise a DataError naming ``source`` (the table file) and the field when ``record`` is malformed."""
     if not isinstance(record, dict):
@@ -78,8 +84,8 @@ def check_record(table: str, record: Any, source: str) -> None:
             raise DataError(source, f"{table}[{token}].{name}",
                             f"expected {'/'.join(t.__name__ for t in types)}, got {type(value).__name__}")
         n = VECTOR_LENGTHS.get((table, name))
-        if n is not None and (len(value) != n or not all(isinstance(v, (int, float)) for v in value)):
-            raise DataError(source, f"{table}[{token}].{name}", f"expected {n} numbers, got {value!r}")
+        if n is not None and (len(value) != n or not all(_finite_number(v) for v in value)):
+            raise DataError(source, f"{table}[{token}].{name}", f"expected {n} numbers, all finite, got {value!r}")
     if table == "calibrated_sensor":
         k = record["camera_intrinsic"]
         if k and (len(k) != 3 or any(not isinstance(r, list) or len(r) != 3 for r in k)):
