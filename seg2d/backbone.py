@@ -68,7 +68,10 @@ def _downsample(in_ch: int, out_ch: int, stride: int, norm: str) -> nn.Module | 
 
 
 class ResNetBackbone(nn.Module):
-    """ResNet trunk returning {"c3", "c4", "c5"} at strides 8, 16, 32."""
+    """ResNet trunk returning {"c2", "c3", "c4", "c5"} at strides 4, 8, 16, 32."""
+
+    pixel_mean = (123.675, 116.28, 103.53)  # torchvision's ImageNet statistics (RGB, 0..255)
+    pixel_std = (58.395, 57.12, 57.375)
 
     def __init__(self, depth: int = 18, width: int = 32, norm: str = "gn") -> None:
         super().__init__()
@@ -89,7 +92,7 @@ class ResNetBackbone(nn.Module):
                 in_ch = stage_width * block.expansion
             stages.append(nn.Sequential(*blocks))
         self.layer1, self.layer2, self.layer3, self.layer4 = stages
-        self.out_channels = {f"c{i + 2}": width * 2**i * block.expansion for i in range(1, 4)}
+        self.out_channels = {f"c{i + 2}": width * 2**i * block.expansion for i in range(4)}
         self._init_weights()
 
     def _init_weights(self) -> None:
@@ -112,7 +115,7 @@ class ResNetBackbone(nn.Module):
         c3 = self.layer2(c2)  # [B, 2w*e, H/8, W/8]
         c4 = self.layer3(c3)  # [B, 4w*e, H/16, W/16]
         c5 = self.layer4(c4)  # [B, 8w*e, H/32, W/32]
-        return {"c3": c3, "c4": c4, "c5": c5}
+        return {"c2": c2, "c3": c3, "c4": c4, "c5": c5}
 
 
 def load_torchvision_state_dict(

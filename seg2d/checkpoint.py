@@ -17,6 +17,7 @@ from scenes.fileio import atomic_path, read_checkpoint
 from .config import Seg2DConfig
 from .config_io import config_from_dict, config_to_dict
 from .model import LWSISModel, build_model
+from .precision import resolve_dtype
 
 __all__ = ["git_commit", "git_dirty", "load_checkpoint", "load_payload", "save_checkpoint"]
 
@@ -76,4 +77,5 @@ def load_checkpoint(path: str | Path, device: str | torch.device = "cpu") -> tup
     cfg = config_from_dict(cfg_dict)
     model = build_model(cfg)
     model.load_state_dict(payload["state_dict"])
+    model.set_compute(resolve_dtype(cfg.compute.precision, device), cfg.compute.channels_last)
     return model.to(device).eval(), cfg

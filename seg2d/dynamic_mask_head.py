@@ -13,7 +13,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from .fcos_targets import make_locations
-from .layers import aligned_bilinear
+from .layers import gather_rows, upsample_cells
 
 __all__ = ["DynamicMaskHead", "dynamic_param_layout"]
 
@@ -97,11 +97,11 @@ class DynamicMaskHead(nn.Module):
             up = self.feat_stride // self.out_stride
             return mask_feats.new_zeros((0, 1, hf * up, wf * up))
         rel = (locations[:, None, :] - grid[None]) / self.soi[levels][:, None, None]  # [P, Hf*Wf, 2]
-        x = torch.cat((rel.transpose(1, 2), mask_feats[im_inds].reshape(p, c, hf * wf)), dim=1)  # [P, C+2, Hf*Wf]
+        x = torch.cat((rel.transpose(1, 2), gather_rows(mask_feats, im_inds).reshape(p, c, hf * wf)), dim=1)  # [P, C+2, Hf*Wf]
         weights, biases = self._split(params)
         for layer, (w, bias) in enumerate(zip(weights, biases)):
             x = torch.bmm(w, x) + bias  # [P, out, Hf*Wf]
             if layer < self.num_layers - 1:
                 x = F.relu(x)
         logits = x.reshape(p, 1, hf, wf)
-        return aligned_bilinear(logits, self.feat_stride // self.out_stride)  # [P, 1, Hm, Wm]
+        return upsample_cells(logits, self.feat_stride, self.out_stride)  # [P, 1, Hm, Wm]

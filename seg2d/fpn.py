@@ -1,4 +1,5 @@
-"""Feature pyramid over C3..C5, with optional P6/P7 (FCOS style: P6 from P5, P7 from relu(P6))."""
+"""Feature pyramid over C3..C5, with optional P6/P7 (FCOS style: P6 from P5, P7 from relu(P6)) and an optional
+P2 from C2 (stride 4, for the mask branch only)."""
 from __future__ import annotations
 
 import torch
@@ -9,15 +10,20 @@ __all__ = ["FPN"]
 
 
 class FPN(nn.Module):
-    """Returns {"p3", ..., f"p{top_level}"} with ``channels`` channels each, at strides 8 .. 2**top_level."""
+    """Returns {"p3", ..., f"p{top_level}"} with ``channels`` channels each, at strides 8 .. 2**top_level
+    (and "p2" at stride 4 when ``with_p2``)."""
 
-    def __init__(self, in_channels: dict[str, int], channels: int = 64, top_level: int = 5) -> None:
+    def __init__(
+        self, in_channels: dict[str, int], channels: int = 64, top_level: int = 5, with_p2: bool = False
+    ) -> None:
         super().__init__()
         if top_level not in (5, 6, 7):
             raise ValueError(f"top_level must be 5, 6 or 7, got {top_level}")
         self.top_level = top_level
-        self.lateral = nn.ModuleDict({k: nn.Conv2d(in_channels[k], channels, 1) for k in ("c3", "c4", "c5")})
-        self.output = nn.ModuleDict({k: nn.Conv2d(channels, channels, 3, padding=1) for k in ("c3", "c4", "c5")})
+        self.with_p2 = with_p2
+        levels = ("c2", "c3", "c4", "c5") if with_p2 else ("c3", "c4", "c5")
+        self.lateral = nn.ModuleDict({k: nn.Conv2d(in_channels[k], channels, 1) for k in levels})
+        self.output = nn.ModuleDict({k: nn.Conv2d(channels, channels, 3, padding=1) for k in levels})
         self.p6 = nn.Conv2d(channels, channels, 3, 2, 1) if top_level >= 6 else None
         self.p7 = nn.Conv2d(channels, channels, 3, 2, 1) if top_level >= 7 else None
         for m in self.modules():
@@ -37,6 +43,9 @@ class FPN(nn.Module):
             "p4": self.output["c4"](top4),
             "p5": self.output["c5"](lat5),
         }
+        if self.with_p2:
+            lat2 = self.lateral["c2"](feats["c2"])
+            out["p2"] = self.output["c2"](lat2 + F.interpolate(top3, size=lat2.shape[-2:], mode="nearest"))
         if self.p6 is not None:
             out["p6"] = self.p6(out["p5"])
         if self.p7 is not None:

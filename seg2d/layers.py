@@ -3,8 +3,9 @@
 Coordinate convention used throughout seg2d: continuous pixel coordinates (x right, y down) with the
 centre of pixel (r, c) at (c, r), the OpenCV convention ``scenes.geometry.project_points`` uses, so the
 pixel a point falls in is floor(uv + 0.5). Cell i of a stride-s map sits at pixel i * s + s // 2 (the FCOS
-locations of AdelaiDet). The stride-4 mask maps follow it exactly: the box bitmasks and the image validity
-are sampled at pixels 4k + 2, and ``aligned_bilinear`` x4 puts mask cell k back on pixel 4k + 2.
+locations of AdelaiDet). Every map follows it exactly: the box bitmasks and the image validity are sampled
+at pixels 4k + 2, and :func:`upsample_cells` moves values between strides on that grid (stride-8 cell j at
+pixel 8j + 4 lands between stride-4 cells 2j and 2j + 1, at pixels 8j + 2 and 8j + 6).
 """
 from __future__ import annotations
 
@@ -15,10 +16,12 @@ from torch import nn
 __all__ = [
     "FrozenBatchNorm2d",
     "Scale",
-    "aligned_bilinear",
+    "cell_interp_matrix",
+    "gather_rows",
     "make_norm",
     "sample_at_pixels",
     "unfold_wo_center",
+    "upsample_cells",
 ]
 
 
@@ -66,21 +69,58 @@ class Scale(nn.Module):
         return x * self.scale
 
 
-def aligned_bilinear(x: torch.Tensor, factor: int) -> torch.Tensor:
-    """Upsample [N, C, H, W] by an integer factor so that output cell k stays centred on input cell k // factor.
+def cell_interp_matrix(n_in: int, n_out: int, in_stride: int, out_stride: int) -> torch.Tensor:
+    """[n_out, n_in] linear-interpolation weights from a stride-``in_stride`` cell grid to a stride-``out_stride`` one.
 
-    Plain bilinear interpolation shifts the grid by half a cell; this pads by one replicated row/column,
-    interpolates with aligned corners and shifts by factor // 2 (AdelaiDet's scheme), which keeps stride-8
-    mask logits registered with the stride-4 bitmasks and the image.
+    Output cell k sits at pixel k * out_stride + out_stride // 2, which is continuous input cell
+    (k * out_stride + out_stride // 2 - in_stride // 2) / in_stride; positions beyond the first / last
+    input cell take its value (replicate border). Each row sums to 1.
     """
-    if factor == 1:
+    k = torch.arange(n_out, dtype=torch.float64)
+    t = ((k * out_stride + out_stride // 2 - in_stride // 2) / in_stride).clamp(0, max(n_in - 1, 0))
+    i0 = t.floor().clamp(max=max(n_in - 2, 0)).long()
+    frac = t - i0
+    mat = torch.zeros(n_out, n_in, dtype=torch.float64)
+    rows = torch.arange(n_out)
+    mat[rows, i0] = 1.0 - frac
+    mat[rows, (i0 + 1).clamp(max=n_in - 1)] += frac
+    return mat
+
+
+def upsample_cells(
+    x: torch.Tensor, in_stride: int, out_stride: int, out_hw: tuple[int, int] | None = None
+) -> torch.Tensor:
+    """Bilinearly resample [..., H, W] cell maps from ``in_stride`` to ``out_stride`` on the s // 2 grid.
+
+    The output is ``out_hw`` cells (default H * in_stride / out_stride by W * ...). Written as two small
+    matrix products: exact for any integer strides (AdelaiDet's aligned bilinear is exact only when the
+    output stride is 1: x2 from stride 8 to 4 puts the value of pixel 8j + 2 into cell 2j, a 2 px shift),
+    deterministic, differentiable, and bf16-friendly under autocast.
+    """
+    if in_stride == out_stride and (out_hw is None or tuple(out_hw) == tuple(x.shape[-2:])):
         return x
     h, w = x.shape[-2:]
-    x = F.pad(x, (0, 1, 0, 1), mode="replicate")
-    oh, ow = factor * h + 1, factor * w + 1
-    x = F.interpolate(x, size=(oh, ow), mode="bilinear", align_corners=True)
-    x = F.pad(x, (factor // 2, 0, factor // 2, 0), mode="replicate")
-    return x[:, :, : oh - 1, : ow - 1]
+    if out_hw is None:
+        if in_stride % out_stride:
+            raise ValueError(f"pass out_hw when {in_stride} is not a multiple of {out_stride}")
+        f = in_stride // out_stride
+        out_hw = (h * f, w * f)
+    a_h = cell_interp_matrix(h, out_hw[0], in_stride, out_stride).to(x.device, x.dtype)
+    a_w = cell_interp_matrix(w, out_hw[1], in_stride, out_stride).to(x.device, x.dtype)
+    return a_h @ x @ a_w.T  # [..., Ho, Wo]
+
+
+def gather_rows(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``x[index]`` along dim 0, with a deterministic backward.
+
+    Autograd's backward of ``x[index]`` accumulates rows with an index_put that is not bitwise
+    reproducible on a multi-threaded CPU when ``index`` repeats (many proposals share one image), which
+    made two same-seed trainings drift apart after a few iterations. A one-hot matrix product has the
+    same value and a reproducible backward (a plain matrix product again).
+    """
+    onehot = torch.zeros(index.shape[0], x.shape[0], dtype=x.dtype, device=x.device)
+    onehot[torch.arange(index.shape[0], device=x.device), index] = 1.0
+    return (onehot @ x.reshape(x.shape[0], -1)).reshape(index.shape[0], *x.shape[1:])
 
 
 def sample_at_pixels(fmap: torch.Tensor, points: torch.Tensor, stride: float) -> torch.Tensor:

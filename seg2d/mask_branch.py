@@ -1,22 +1,27 @@
-"""CondInst mask branch: FPN features -> a few shared mask channels at stride 8."""
+"""CondInst mask branch: FPN features -> a few shared mask channels at the stride of its first level."""
 from __future__ import annotations
 
 import torch
 from torch import nn
 
-from .layers import aligned_bilinear, make_norm
+from .layers import make_norm, upsample_cells
 
-__all__ = ["MaskBranch"]
+__all__ = ["MaskBranch", "level_stride"]
+
+
+def level_stride(level: str) -> int:
+    """Stride of FPN level "pN": 2 ** N."""
+    return 2 ** int(level[1:])
 
 
 class MaskBranch(nn.Module):
-    """Refine each input level, fuse at P3 resolution, 4 convs, project to ``out_channels`` (8).
+    """Refine each input level, fuse at the first level's resolution, ``num_convs`` convs, project to 8 channels.
 
-    With ``in_levels=("p3",)`` this is the plain "4 convs on P3"; ("p3", "p4", "p5") is AdelaiDet's
-    default, the coarser levels upsampled to P3 with aligned bilinear.
+    ``in_levels=("p3",)`` is the plain "4 convs on P3" at stride 8; ("p3", "p4", "p5") is AdelaiDet's
+    default. Starting at "p2" gives stride-4 mask features, so the dynamic head predicts stride-4 masks
+    directly instead of upsampling stride-8 logits. Coarser levels are resampled onto the first level's
+    cell grid with :func:`seg2d.layers.upsample_cells`.
     """
-
-    stride = 8
 
     def __init__(
         self,
@@ -29,6 +34,7 @@ class MaskBranch(nn.Module):
     ) -> None:
         super().__init__()
         self.in_levels = tuple(in_levels)
+        self.stride = level_stride(self.in_levels[0])
         bias = norm == "none"
         self.refine = nn.ModuleDict(
             {
@@ -50,10 +56,9 @@ class MaskBranch(nn.Module):
                     nn.init.zeros_(m.bias)
 
     def forward(self, features: dict[str, torch.Tensor]) -> torch.Tensor:
-        x = self.refine["p3"](features["p3"])  # [B, C, H/8, W/8]
+        first = self.in_levels[0]
+        x = self.refine[first](features[first])  # [B, C, H/s, W/s]
         for lv in self.in_levels[1:]:
             y = self.refine[lv](features[lv])
-            factor = x.shape[-1] // y.shape[-1]
-            y = aligned_bilinear(y, factor)[:, :, : x.shape[-2], : x.shape[-1]]
-            x = x + y
-        return self.tower(x)  # [B, out_channels, H/8, W/8]
+            x = x + upsample_cells(y, level_stride(lv), self.stride, x.shape[-2:])
+        return self.tower(x)  # [B, out_channels, H/s, W/s]

@@ -87,15 +87,17 @@ class WeakMaskLoss(nn.Module):
         targets: list[ImageTargets],
         iteration: int,
         generator: torch.Generator | Sequence[torch.Generator] | None = None,
+        gcr_feats: tuple[torch.Tensor, int] | None = None,
     ) -> dict[str, torch.Tensor]:
         """Mask losses of one batch.
 
         Args:
-            mask_feats: [B, 8, H/8, W/8] mask-branch output.
-            guide_feats: [B, C, H/8, W/8] detached P3, for GCR's S_img and label propagation.
+            mask_feats: [B, 8, H/s, W/s] mask-branch output (s = the head's feat_stride, 4 or 8).
+            guide_feats: [B, C, H/8, W/8] detached P3, for PLA's label propagation.
             images: [B, 3, H, W] raw RGB in [0, 255] (padded), for the colour affinity.
             generator: randomness of the point draw: one generator, or one per image (what makes a DDP
                 run draw exactly what a single process with the same global batch draws).
+            gcr_feats: (features, stride) for GCR's S_img; default the detached P3 (guide_feats).
 
         Every normaliser (proposals, pairwise edges, labelled points, GCR edges) is averaged over DDP
         workers in one collective that every rank reaches, proposals or not.
@@ -124,7 +126,9 @@ class WeakMaskLoss(nn.Module):
         ])  # [B, 8, Hm, Wm]
         pw_weights = pairwise_weights(sims[im_inds], bitmasks, cfg.color_thresh)  # [P, 8, Hm, Wm]
         point_t = self._point_targets(guide_feats, targets, image_sizes, gt_glob, generator) if self.pla else None
-        gcr_t = self._gcr_targets(guide_feats, targets, gt_glob) if self.gcr else None
+        if gcr_feats is None:
+            gcr_feats = (guide_feats, self.feat_stride)
+        gcr_t = self._gcr_targets(*gcr_feats, targets, gt_glob) if self.gcr else None
         zero_count = logits.new_zeros(())
         counts = torch.stack((
             logits.new_tensor(float(len(im_inds))), pw_weights.sum(),
@@ -176,7 +180,7 @@ class WeakMaskLoss(nn.Module):
         return torch.cat(coords)[gt_glob], torch.cat(labels)[gt_glob]
 
     def _gcr_targets(
-        self, guide_feats: torch.Tensor, targets: list[ImageTargets], gt_glob: torch.Tensor
+        self, guide_feats: torch.Tensor, guide_stride: int, targets: list[ImageTargets], gt_glob: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """GCR edges [P, G, G] (no gradient) and node coordinates [P, G, 2] of each proposal's GT."""
         cfg = self.gcr
@@ -184,7 +188,7 @@ class WeakMaskLoss(nn.Module):
         for b, t in enumerate(targets):
             if t.gcr_coords is None or t.gcr_xyz is None or t.gcr_valid is None:
                 raise ValueError("variant uses GCR but ImageTargets.gcr_coords / gcr_xyz / gcr_valid are missing")
-            edges.append(gcr_edges(guide_feats[b], self.feat_stride, t.gcr_coords, t.gcr_xyz, t.gcr_valid.bool(),
+            edges.append(gcr_edges(guide_feats[b], guide_stride, t.gcr_coords, t.gcr_xyz, t.gcr_valid.bool(),
                                    cfg, self.gcr_use_img, self.gcr_use_geo))
             coords.append(t.gcr_coords)
         return torch.cat(edges)[gt_glob], torch.cat(coords)[gt_glob]

@@ -30,6 +30,7 @@ from .config import Seg2DConfig
 from .data import DataSource, collate
 from .dataset import PreparedImages
 from .model import build_model
+from .precision import resolve_dtype
 from .schedule import batch_plan, build_optimizer, lr_at, set_lr
 
 __all__ = ["CHECKPOINT", "FINAL", "train"]
@@ -99,6 +100,7 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
     images = PreparedImages(data, cfg, cache_dir, progress=progress, dist_info=info)
     torch.manual_seed(tc.seed)
     model = build_model(cfg).to(dev)
+    model.set_compute(resolve_dtype(cfg.compute.precision, dev), cfg.compute.channels_last)
     optimizer = build_optimizer(model, tc)
     start = 0
     if resume and ckpt.is_file():
@@ -168,7 +170,8 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
             "variant": cfg.variant, "seed": tc.seed, "iterations": tc.iterations, "resumed_from": start,
             "wall_s_this_call": round(wall, 1), "images_per_s": round((stop - start) * tc.batch_size / max(wall, 1e-9), 3),
             "train_images": len(images), "train_boxes": images.num_boxes, "world_size": info.world_size,
-            "device": str(dev), "torch_threads": torch.get_num_threads(), "host": platform.node(),
+            "device": str(dev), "compute_dtype": str(model.compute_dtype).removeprefix("torch."),
+            "torch_threads": torch.get_num_threads(), "host": platform.node(),
             "cpu_count": os.cpu_count(), "data": to_dict(data)}, indent=1)
     distributed.barrier()
     return final

@@ -8,7 +8,7 @@ from hypothesis import given, settings, strategies as st
 
 from seg2d.fcos_postprocess import Detections
 from seg2d.inference import _to_image_frame, binary_masks
-from seg2d.layers import aligned_bilinear
+from seg2d.layers import upsample_cells
 from seg2d.model import RawPrediction
 
 
@@ -38,9 +38,9 @@ def test_window_binary_masks_equal_thresholded_dense_masks(seed, cells, scale, b
     assert not fast[..., 0].any()
 
 
-def test_at_the_model_resolution_the_interpolation_is_aligned_bilinear():
+def test_at_the_model_resolution_the_interpolation_is_upsample_cells_to_pixels():
     x = torch.rand(3, 5, 7, generator=torch.Generator().manual_seed(0))
-    up = aligned_bilinear(x[None], 4)[0]  # [3, 20, 28]
+    up = upsample_cells(x[None], 4, 1)[0]  # [3, 20, 28]
     torch.testing.assert_close(_to_image_frame(x, 4, (20, 28), (20, 28)), up, rtol=0, atol=1e-5)
     # At half the resolution (input_scale 0.5 -> output twice the model size) cell k still lands on
     # output pixel 2 (4k + 2) + 0.5: a single hot cell's mask is centred there.

@@ -9,7 +9,7 @@ from helpers_seg2d import scene, tiny_model
 from seg2d.backbone import ResNetBackbone, load_torchvision_state_dict
 from seg2d.dynamic_mask_head import DynamicMaskHead, dynamic_param_layout
 from seg2d.fpn import FPN
-from seg2d.layers import aligned_bilinear
+from seg2d.layers import upsample_cells
 
 
 def test_dynamic_mask_head_has_169_parameters():
@@ -38,17 +38,44 @@ def test_dynamic_mask_head_equals_explicit_1x1_convs():
         x = F.relu(F.conv2d(x, w1.reshape(8, 10, 1, 1), b1))
         x = F.relu(F.conv2d(x, w2.reshape(8, 8, 1, 1), b2))
         x = F.conv2d(x, w3.reshape(1, 8, 1, 1), b3)
-        torch.testing.assert_close(out[p : p + 1], aligned_bilinear(x, 2), rtol=1e-4, atol=1e-5)
+        torch.testing.assert_close(out[p : p + 1], upsample_cells(x, 8, 4), rtol=1e-4, atol=1e-5)
 
 
-def test_aligned_bilinear_keeps_cells_registered():
+def test_upsample_cells_keeps_cells_registered_x4_to_pixels():
     x = torch.zeros(1, 1, 4, 4)
     x[0, 0, 1, 2] = 1.0
-    up = aligned_bilinear(x, 4)
+    up = upsample_cells(x, 4, 1)
     assert up.shape == (1, 1, 16, 16)
     # input cell (1, 2) lands on output (4 * 1 + 2, 4 * 2 + 2): stride-4 cell k -> pixel 4k + 2
     assert (up[0, 0] == up.max()).nonzero().tolist() == [[6, 10]]
-    assert torch.allclose(aligned_bilinear(torch.full((1, 2, 3, 5), 0.7), 2), torch.full((1, 2, 6, 10), 0.7))
+    assert torch.allclose(upsample_cells(torch.full((1, 2, 3, 5), 0.7), 8, 4), torch.full((1, 2, 6, 10), 0.7))
+
+
+@pytest.mark.parametrize("in_stride,out_stride", [(8, 4), (16, 4), (8, 2), (32, 8), (4, 1)])
+def test_upsample_cells_reproduces_a_linear_ramp_on_the_s_half_grid(in_stride, out_stride):
+    """Cell j of stride s sits at pixel j*s + s//2. A map whose value is that pixel's x (and y) must come
+    out as the output cells' own pixel positions wherever no border clamps: any grid offset (AdelaiDet's
+    x2 puts the value of pixel 8j + 2 into stride-4 cell 2j) shows up as a constant error."""
+    h, w = 5, 7
+    ys = torch.arange(h, dtype=torch.float64) * in_stride + in_stride // 2
+    xs = torch.arange(w, dtype=torch.float64) * in_stride + in_stride // 2
+    ramp = torch.stack(torch.broadcast_tensors(xs[None, :], ys[:, None]))[None]  # [1, 2, h, w]: (x, y)
+    up = upsample_cells(ramp, in_stride, out_stride)
+    f = in_stride // out_stride
+    ko = torch.arange(h * f, dtype=torch.float64) * out_stride + out_stride // 2
+    kx = torch.arange(w * f, dtype=torch.float64) * out_stride + out_stride // 2
+    inside_y = (ko >= ys[0]) & (ko <= ys[-1])
+    inside_x = (kx >= xs[0]) & (kx <= xs[-1])
+    torch.testing.assert_close(up[0, 0][:, inside_x], kx[inside_x].expand(h * f, -1), rtol=0, atol=1e-9)
+    torch.testing.assert_close(up[0, 1][inside_y], ko[inside_y, None].expand(-1, w * f), rtol=0, atol=1e-9)
+
+
+def test_upsample_cells_x2_splits_a_stride8_cell_between_its_two_stride4_cells():
+    x = torch.zeros(1, 1, 4, 4)
+    x[0, 0, 2, 1] = 1.0  # pixel (8*1 + 4, 8*2 + 4) = (12, 20): midway between stride-4 cells 2 and 3, 4 and 5
+    up = upsample_cells(x, 8, 4)[0, 0]
+    assert (up == up.max()).nonzero().tolist() == [[4, 2], [4, 3], [5, 2], [5, 3]]
+    torch.testing.assert_close(up.sum(), torch.tensor(4.0))  # bilinear weight 0.75 at the four nearest cells
 
 
 def _torchvision_resnet_keys(depth: int) -> dict[str, tuple[int, ...]]:
@@ -257,3 +284,47 @@ def test_mask_proposals_are_capped_and_spread_over_the_boxes():
         assert len(mine) == 21
         # the best 21 of that box's 100 locations (quality grows with the location index here)
         assert sorted(mine.tolist()) == sorted(torch.arange(g, 300, 3)[-21:].tolist())
+
+
+def test_fp32_and_bf16_compute_give_close_losses_and_gradients():
+    """compute.precision bf16 runs the network under autocast; the losses stay fp32 and near the fp32 ones."""
+    _, batch, sizes, targets = scene()
+    results = {}
+    for precision in (torch.float32, torch.bfloat16):
+        model = tiny_model("lwsis").set_compute(precision)
+        losses = model(batch, sizes, targets, iteration=2000, generator=torch.Generator().manual_seed(0))
+        assert all(v.dtype == torch.float32 and torch.isfinite(v) for v in losses.values())
+        sum(losses.values()).backward()
+        results[precision] = (losses, model.mask_branch.tower[-1].weight.grad.clone())
+    (l32, g32), (l16, g16) = results[torch.float32], results[torch.bfloat16]
+    for k in l32:
+        assert l16[k].item() == pytest.approx(l32[k].item(), rel=0.05, abs=0.02), k
+    assert F.cosine_similarity(g32.flatten(), g16.flatten(), dim=0) > 0.95
+
+
+def test_auto_precision_falls_back_to_fp32_without_bf16_units(monkeypatch):
+    from seg2d import precision as prec
+
+    monkeypatch.setattr(prec, "cpu_has_bf16_units", lambda: False)
+    assert prec.resolve_dtype("auto", "cpu") == torch.float32
+    monkeypatch.setattr(prec, "cpu_has_bf16_units", lambda: True)
+    assert prec.resolve_dtype("auto", "cpu") == torch.bfloat16
+    assert prec.resolve_dtype("fp32", "cpu") == torch.float32  # the switch that forces fp32 anywhere
+
+
+def test_stride4_mask_branch_on_the_pretrained_trunk_trains_and_predicts():
+    model = tiny_model("lwsis", ("backbone.kind=efficientnet_lite0", "backbone.norm=frozen_bn",
+                                 "backbone.freeze_blocks=3", "condinst.mask_branch_levels=[p2,p3]",
+                                 "gcr.guide=imagenet"))
+    assert model.mask_branch.stride == 4 and model.mask_head.feat_stride == 4 and model.guide_trunk is not None
+    _, batch, sizes, targets = scene()
+    losses = model(batch, sizes, targets, iteration=2000, generator=torch.Generator().manual_seed(0))
+    assert all(torch.isfinite(v) for v in losses.values()) and losses["loss_gcr"].item() > 0
+    sum(losses.values()).backward()
+    assert model.fpn.output["c2"].weight.grad is not None and model.backbone._blocks[3]._project_conv.weight.grad is not None
+    assert model.backbone._blocks[2]._project_conv.weight.grad is None  # frozen
+    assert all(p.grad is None for p in model.guide_trunk.parameters())
+    model.train()
+    assert not model.guide_trunk.training  # its BN statistics never move
+    raw = model.eval().predict(batch, sizes)
+    assert raw[0].mask_stride == 4 and raw[0].mask_probs.shape[-2:] == (batch.shape[-2] // 4, batch.shape[-1] // 4)
