@@ -1,4 +1,4 @@
-"""COCO mask AP with pycocotools: ground truth and predictions as RLE, overall and per class.
+"""COCO mask AP (and box AP) with pycocotools: ground truth and predictions as RLE or boxes, overall and per class.
 
 Ground truth uses the masks file's conventions (``scenes.masks``): category id = detection class id + 1.
 AP values are reported in percent, like the papers' tables.
@@ -39,8 +39,9 @@ def _bytes_rle(rle: dict) -> dict:
 
 @dataclass
 class CocoAccumulator:
-    """Collects images, ground-truth masks and predicted masks, then runs COCOeval (iouType "segm")."""
+    """Collects images, ground-truth and predicted masks (iou_type "segm") or boxes ("bbox"), then runs COCOeval."""
 
+    iou_type: str = "segm"
     images: list[dict] = field(default_factory=list)
     gts: list[dict] = field(default_factory=list)
     dets: list[dict] = field(default_factory=list)
@@ -58,6 +59,19 @@ class CocoAccumulator:
         self.gts.append({"id": len(self.gts) + 1, "image_id": image_id, "category_id": int(label) + 1,
                          "segmentation": r, "area": area, "bbox": [float(v) for v in mask_utils.toBbox(r)],
                          "iscrowd": 0})
+
+    def add_gt_boxes(self, image_id: int, boxes_xyxy, labels) -> None:
+        """Ground-truth boxes (iou_type "bbox"), x1 y1 x2 y2 pixels; empty boxes are skipped."""
+        for (x1, y1, x2, y2), label in zip(boxes_xyxy, labels):
+            w, h = float(x2 - x1), float(y2 - y1)
+            if w > 0 and h > 0:
+                self.gts.append({"id": len(self.gts) + 1, "image_id": image_id, "category_id": int(label) + 1,
+                                 "bbox": [float(x1), float(y1), w, h], "area": w * h, "iscrowd": 0})
+
+    def add_box_predictions(self, image_id: int, boxes_xyxy, labels, scores) -> None:
+        for (x1, y1, x2, y2), label, score in zip(boxes_xyxy, labels, scores):
+            self.dets.append({"image_id": image_id, "category_id": int(label) + 1, "score": float(score),
+                              "bbox": [float(x1), float(y1), float(x2 - x1), float(y2 - y1)]})
 
     def add_predictions(self, image_id: int, rles: list[dict], labels, scores) -> None:
         for rle, label, score in zip(rles, labels, scores):
@@ -83,7 +97,7 @@ class CocoAccumulator:
             return out
         with contextlib.redirect_stdout(io.StringIO()):
             dt = gt.loadRes(self.dets)
-            ev = COCOeval(gt, dt, iouType="segm")
+            ev = COCOeval(gt, dt, iouType=self.iou_type)
             ev.evaluate()
             ev.accumulate()
             ev.summarize()

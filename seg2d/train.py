@@ -5,7 +5,8 @@
 - ``checkpoint_last.pt`` every ``train.checkpoint_interval`` iterations (model + optimizer + iteration,
   atomic), which ``resume=True`` continues from to the same result as an uninterrupted run;
 - ``log.jsonl``: one line of scalars (losses, learning rate, speed) every ``train.log_interval`` iterations;
-- ``model_final.pt``: the trained model (what evaluation and painting load) and ``train_summary.json``.
+- ``model_final.pt``: the trained model (what evaluation and painting load) and ``train_summary.json``;
+- ``snapshots/model_<iteration>.pt`` every ``train.snapshot_interval`` iterations when set (learning curves).
 
 Never reads ground-truth masks: the images come from :class:`seg2d.dataset.PreparedImages`.
 """
@@ -157,6 +158,9 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
                 if info.is_main:
                     save_checkpoint(ckpt, model, cfg, {"variant": cfg.variant}, optimizer, done)
                 distributed.barrier()
+            if tc.snapshot_interval and done % tc.snapshot_interval == 0 and info.is_main:
+                save_checkpoint(out / "snapshots" / f"model_{done:06d}.pt", model, cfg, {"variant": cfg.variant},
+                                iteration=done)
     finally:
         bar.close()
         if log is not None:

@@ -38,6 +38,7 @@ class TrainConfig:
     grad_clip: float = 0.0  # max gradient L2 norm; 0 disables
     hflip_prob: float = 0.5
     checkpoint_interval: int = 500
+    snapshot_interval: int = 0  # also keep the weights every N iterations (snapshots/, for learning curves); 0: off
     log_interval: int = 10
     seed: int = 0
 
@@ -60,6 +61,7 @@ class TrainConfig:
         require(self.grad_clip >= 0, "grad_clip", "must be >= 0")
         require(0.0 <= self.hflip_prob <= 1.0, "hflip_prob", "must be in [0, 1]")
         require(self.checkpoint_interval >= 1, "checkpoint_interval", "must be >= 1")
+        require(self.snapshot_interval >= 0, "snapshot_interval", "must be >= 0")
         require(self.log_interval >= 1, "log_interval", "must be >= 1")
         require(self.seed >= 0, "seed", "must be >= 0")
 
