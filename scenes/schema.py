@@ -58,7 +58,8 @@ REFERENCES: dict[tuple[str, str], str] = {
     ("sample_data", "prev"): "sample_data", ("sample_data", "next"): "sample_data",
     ("scene", "log_token"): "log", ("scene", "first_sample_token"): "sample", ("scene", "last_sample_token"): "sample",
 }
-EMPTY_ALLOWED = frozenset({"prev", "next", "visibility_token"})  # fields where "" is not a dangling link
+# Fields where "" is not a dangling link: a chain's end, no visibility, an instance without annotations.
+EMPTY_ALLOWED = frozenset({"prev", "next", "visibility_token", "first_annotation_token", "last_annotation_token"})
 
 CAMERAS: tuple[str, ...] = ("CAM_FRONT", "CAM_FRONT_RIGHT", "CAM_BACK_RIGHT", "CAM_BACK",
                             "CAM_BACK_LEFT", "CAM_FRONT_LEFT")
