@@ -88,15 +88,13 @@ def test_scripts_have_the_run_bit_and_their_help_intact(capsys):
     """Every script has the run bit and a python3 shebang (the shell runs it; the README commands above prove
     the shebang works), and --help prints its docstring line for line (examples keep their line breaks)."""
     import ast
-    import importlib.util
+
+    from tests_common import load_script
     for path in sorted((REPO / "scripts").glob("*.py")):
         assert os.access(path, os.X_OK), f"{path.name} lacks the run bit"
         assert path.read_text().startswith("#!/usr/bin/env python3\n"), path.name
-        spec = importlib.util.spec_from_file_location(f"readme_{path.stem}", path)
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
         with pytest.raises(SystemExit) as e:
-            mod.main(["--help"])
+            load_script(path.stem, f"readme_{path.stem}").main(["--help"])
         out = capsys.readouterr().out
         assert e.value.code == 0, path.name
         for line in ast.get_docstring(ast.parse(path.read_text())).splitlines():

@@ -2,27 +2,18 @@
 naming the path and what was expected: no code runs, and no advice to load it with weights_only=False."""
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import pytest
 import torch
 
 from det3d.train import load_checkpoint
 from scenes.errors import DataError
 
-
-class _Plant:
-    def __init__(self, marker: Path):
-        self.marker = marker
-
-    def __reduce__(self):
-        return (os.system, (f"touch {self.marker}",))
+from tests_common import CodePlant
 
 
 def test_pickled_os_system_is_refused_naming_the_file(tmp_path):
     path, marker = tmp_path / "model.pt", tmp_path / "code-ran"
-    torch.save({"format": 1, "model": _Plant(marker)}, path)
+    torch.save({"format": 1, "model": CodePlant(marker)}, path)
     with pytest.raises(DataError) as e:
         load_checkpoint(path)
     msg = str(e.value)

@@ -2,7 +2,6 @@
 does not exist, and a valid keyframe that the min_distance filter empties (counted and printed)."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import shutil
@@ -15,15 +14,9 @@ from scenes.fixtures import write_fixture_dataset
 from scenes.reader import NuScenesReader
 from scenes.synthetic import VAL_SPLIT, VERSION
 
-REPO = Path(__file__).resolve().parents[2]
+from tests_common import load_script
+
 FIXTURE = "v1.0-fixture"
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("paint_dataset", REPO / "scripts" / "paint_dataset.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def _linked_copy(src: Path, dst: Path) -> Path:
@@ -46,7 +39,7 @@ def test_truncated_jpeg_under_seg_is_an_error_naming_the_file(tiny_world_root, t
     cfg = Seg2DConfig()
     save_checkpoint(tmp_path / "seg.pt", build_model(cfg), cfg)
     out = tmp_path / "store"
-    rc = _script().main(["--data", str(root), "--version", VERSION, "--split", VAL_SPLIT, "--seg",
+    rc = load_script("paint_dataset").main(["--data", str(root), "--version", VERSION, "--split", VAL_SPLIT, "--seg",
                          str(tmp_path / "seg.pt"), "--seg-input-scale", "0.25", "--shard", "0/3", "--out", str(out),
                          "--quiet"])
     err = capsys.readouterr().err
@@ -56,7 +49,7 @@ def test_truncated_jpeg_under_seg_is_an_error_naming_the_file(tiny_world_root, t
 
 def test_oracle_with_a_missing_dataroot_says_so(tmp_path, capsys):
     missing = tmp_path / "no-such-root"
-    rc = _script().main(["--data", str(missing), "--version", VERSION, "--split", VAL_SPLIT, "--oracle",
+    rc = load_script("paint_dataset").main(["--data", str(missing), "--version", VERSION, "--split", VAL_SPLIT, "--oracle",
                          "--out", str(tmp_path / "store"), "--quiet"])
     err = capsys.readouterr().err
     assert rc == 2 and "data root not found" in err and str(missing) in err
@@ -78,7 +71,7 @@ def test_sample_emptied_by_filtering_is_counted_and_printed(tmp_path, capsys):
     close[:, 4] = np.arange(500) % 32
     close.tofile(first.lidar_path)
     out = tmp_path / "store"
-    rc = _script().main(["--data", str(root), "--version", FIXTURE, "--scores", str(tmp_path / "scores"),
+    rc = load_script("paint_dataset").main(["--data", str(root), "--version", FIXTURE, "--scores", str(tmp_path / "scores"),
                          "--nsweeps", "1", "--out", str(out), "--quiet"])
     captured = capsys.readouterr()
     assert rc == 0

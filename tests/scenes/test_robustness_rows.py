@@ -8,7 +8,6 @@ packages' tests.
 from __future__ import annotations
 
 import json
-import os
 import pickle
 import re
 import shutil
@@ -25,7 +24,7 @@ from scenes.images import check_jpeg, decode_rgb
 from scenes.sample_json import load_sample_json
 from scenes.tables import NuScenesTables
 
-from tests_common import FIXTURE_VERSION
+from tests_common import FIXTURE_VERSION, CodePlant
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -130,15 +129,6 @@ def test_real_nuscenes_cloud_passes_the_layout_check(real_sample_dir):
 
 # ------------------------------------------------------------------------------------------ cache
 
-class _Plant:
-    """Unpickling this creates ``marker``: proof that the pickle's code ran."""
-
-    def __init__(self, marker: Path):
-        self.marker = marker
-
-    def __reduce__(self):
-        return (os.mkdir, (str(self.marker),))
-
 
 def test_planted_pickle_in_the_index_cache_runs_no_code(fixture_root, tmp_path):
     cache = tmp_path / "cache"
@@ -146,13 +136,13 @@ def test_planted_pickle_in_the_index_cache_runs_no_code(fixture_root, tmp_path):
     target = cache_file(tables, cache)
     marker = tmp_path / "code-ran"
     cache.mkdir()
-    payload = pickle.dumps(_Plant(marker))
+    payload = pickle.dumps(CodePlant(marker))
     target.write_bytes(payload)                                   # where the cache is looked up
     (cache / f"index-{FIXTURE_VERSION}-0123456789abcdef.pkl").write_bytes(payload)  # the old format's name
     reader = _reader(fixture_root, cache_dir=cache)
     assert not marker.exists() and len(reader) == 6
     # an .npz holding a pickled object array is refused too (allow_pickle=False), then rebuilt
-    np.savez(target, key=np.array([_Plant(marker)], dtype=object))
+    np.savez(target, key=np.array([CodePlant(marker)], dtype=object))
     assert len(_reader(fixture_root, cache_dir=cache)) == 6 and not marker.exists()
     assert _reader(fixture_root, cache_dir=cache).sample_tokens == reader.sample_tokens
 

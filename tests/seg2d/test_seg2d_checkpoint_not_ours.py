@@ -1,27 +1,18 @@
 """A file that is not a seg2d checkpoint is a DataError naming the path and what was expected; no code runs."""
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import pytest
 import torch
 
 from scenes.errors import DataError
 from seg2d.checkpoint import load_checkpoint
 
-
-class _Plant:
-    def __init__(self, marker: Path):
-        self.marker = marker
-
-    def __reduce__(self):
-        return (os.system, (f"touch {self.marker}",))
+from tests_common import CodePlant
 
 
 def test_pickled_os_system_is_refused_naming_the_file(tmp_path):
     path, marker = tmp_path / "seg.pt", tmp_path / "code-ran"
-    torch.save({"state_dict": _Plant(marker), "config": {}}, path)
+    torch.save({"state_dict": CodePlant(marker), "config": {}}, path)
     with pytest.raises(DataError) as e:
         load_checkpoint(path)
     msg = str(e.value)

@@ -1,20 +1,10 @@
 """scripts/train_seg2d.py --max-steps: it says where it stopped and prints a command that continues the run."""
 from __future__ import annotations
 
-import importlib.util
 import shlex
-from pathlib import Path
 
 from helpers_seg2d import CONFIGS, TINY, TINY_TRAIN
-
-REPO = Path(__file__).resolve().parents[2]
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("train_seg2d", REPO / "scripts" / "train_seg2d.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from tests_common import load_script
 
 
 def test_max_steps_prints_where_it_stopped_and_how_to_continue(seg2d_tiny_world, seg2d_label_cache, tmp_path,
@@ -24,7 +14,7 @@ def test_max_steps_prints_where_it_stopped_and_how_to_continue(seg2d_tiny_world,
             "--cache", str(seg2d_label_cache), "--quiet"]
     for kv in [*TINY, *TINY_TRAIN]:
         args += ["--set", kv]
-    script = _script()
+    script = load_script("train_seg2d")
     assert script.main([*args, "--max-steps", "1"]) == 0
     printed = capsys.readouterr().out
     assert "stopped at iteration 1 of 4 (--max-steps)" in printed and not (out / "model_final.pt").exists()
