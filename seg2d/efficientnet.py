@@ -99,7 +99,10 @@ class EfficientNetLite0(nn.Module):
         if not 0 <= freeze_blocks <= len(blocks):
             raise ValueError(f"freeze_blocks must be in [0, {len(blocks)}], got {freeze_blocks}")
         self.freeze_blocks = freeze_blocks
-        frozen = [self._conv_stem, self._bn0, *blocks[:freeze_blocks]] if freeze_blocks else []
+        # The head and classifier only serve ``classify``; the detector never runs them, so they take no
+        # gradient (DDP and the optimizer would otherwise see parameters that never receive one).
+        frozen = [self._conv_head, self._bn1, self._fc]
+        frozen += [self._conv_stem, self._bn0, *blocks[:freeze_blocks]] if freeze_blocks else []
         for module in frozen:
             module.requires_grad_(False)
 

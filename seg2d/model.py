@@ -16,7 +16,7 @@ from .fcos_postprocess import Detections, decode_detections
 from .fpn import FPN
 from .mask_branch import MaskBranch
 from .mask_losses import WeakMaskLoss
-from .precision import autocast
+from .precision import autocast, resolve_dtype
 from .targets import ImageTargets
 
 __all__ = ["LWSISModel", "RawPrediction", "build_model"]
@@ -65,15 +65,22 @@ class LWSISModel(nn.Module):
         self.guide_trunk, self.guide_level = guide_trunk, guide_level
         if guide_trunk is not None:
             guide_trunk.requires_grad_(False)
-        self.compute_dtype = torch.float32
+        self.compute_dtype = self.trunk_dtype = torch.float32
         self.channels_last = False
         mean, std = backbone.pixel_mean, backbone.pixel_std
         self.register_buffer("pixel_mean", torch.tensor(mean).reshape(1, 3, 1, 1), persistent=False)
         self.register_buffer("pixel_std", torch.tensor(std).reshape(1, 3, 1, 1), persistent=False)
 
-    def set_compute(self, dtype: torch.dtype, channels_last: bool = False) -> "LWSISModel":
-        """Run the network in ``dtype`` (fp32 or bf16 autocast), optionally with NHWC convolutions."""
+    def set_compute(
+        self, dtype: torch.dtype, channels_last: bool = False, trunk_dtype: torch.dtype | None = None
+    ) -> "LWSISModel":
+        """Run the network in ``dtype`` (fp32 or bf16 autocast), optionally with NHWC convolutions.
+
+        ``trunk_dtype`` (default ``dtype``) applies to the backbone alone: EfficientNet's depthwise
+        convolutions gain nothing from bf16 matrix units and lose time to the casts.
+        """
         self.compute_dtype, self.channels_last = dtype, channels_last
+        self.trunk_dtype = dtype if trunk_dtype is None else trunk_dtype
         if channels_last:
             self.to(memory_format=torch.channels_last)
         return self
@@ -97,8 +104,10 @@ class LWSISModel(nn.Module):
         x = (images - self.pixel_mean) / self.pixel_std * valid
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
+        with autocast(self.trunk_dtype, x.device.type):
+            trunk = self.backbone(x)
         with autocast(self.compute_dtype, x.device.type):
-            feats = self.fpn(self.backbone(x))
+            feats = self.fpn(trunk)
             levels = [f"p{i}" for i in range(3, self.fpn.top_level + 1)]
             fcos_out = self.fcos([feats[k] for k in levels])
             mask_feats = self.mask_branch(feats)
@@ -201,5 +210,7 @@ def build_model(cfg: Seg2DConfig) -> LWSISModel:
     mask_loss = WeakMaskLoss(cfg.boxinst, cfg.pla if cfg.use_pla else None, cfg.gcr if cfg.use_gcr else None,
                              cfg.gcr_use_img, cfg.gcr_use_geo, ci.max_proposals_per_image,
                              mask_head.out_stride, GUIDE_STRIDE)
-    return LWSISModel(backbone, fpn, fcos, mask_branch, mask_head, mask_loss, f.score_thresh, f.pre_nms_topk,
-                      f.nms_thresh, f.max_detections, guide_trunk=guide, guide_level=cfg.gcr.guide_level)
+    model = LWSISModel(backbone, fpn, fcos, mask_branch, mask_head, mask_loss, f.score_thresh, f.pre_nms_topk,
+                       f.nms_thresh, f.max_detections, guide_trunk=guide, guide_level=cfg.gcr.guide_level)
+    # The CPU numerics the config asks for; training and loading call set_compute again for their device.
+    return model.set_compute(resolve_dtype(cfg.compute.precision, "cpu"), cfg.compute.channels_last)

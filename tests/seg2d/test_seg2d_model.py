@@ -208,7 +208,7 @@ def test_each_loss_reaches_exactly_the_parameters_it_should():
     model = tiny_model()
     _, batch, sizes, targets = scene()
     losses = model(batch, sizes, targets, iteration=2000, generator=torch.Generator().manual_seed(0))
-    params = {g: [p for p in f(model).parameters()] for g, f in GROUPS.items()}
+    params = {g: [p for p in f(model).parameters() if p.requires_grad] for g, f in GROUPS.items()}
     for name, should in ROUTES.items():
         for group, ps in params.items():
             grads = torch.autograd.grad(losses[name], ps, retain_graph=True, allow_unused=True)
@@ -247,7 +247,7 @@ def test_images_without_boxes_give_zero_mask_losses_that_touch_all_parameters():
         assert losses[k].item() == 0.0
     assert losses["loss_fcos_cls"].item() > 0
     sum(losses.values()).backward()
-    assert all(p.grad is not None for p in model.parameters())
+    assert all(p.grad is not None for p in model.parameters() if p.requires_grad)
 
 
 def test_an_image_without_boxes_does_not_change_the_other_images_mask_losses():
