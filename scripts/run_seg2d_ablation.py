@@ -3,12 +3,16 @@
 
     scripts/run_seg2d_ablation.py --data runs/benchmark/world --out runs/seg2d_ablation [--seeds 0 1]
         [--variants boxinst boxinst_pla ...] [--reuse runs/benchmark/seg2d/boxinst_s0 ...] [--threads N]
+    scripts/run_seg2d_ablation.py ... --variants condinst_full pointsup lwsis_pointsup boxinst lwsis   # Table 1
 
 Each run is OUT/<variant>_s<seed>/{train,eval}; a run whose eval/metrics.json exists is skipped and an
 unfinished training resumes (`train_seg2d.py --resume`), so a killed ablation continues where it stopped.
 ``--reuse`` adds already evaluated runs (for example the experiment recipe's boxinst and lwsis runs on the
 same world and configs) to the table instead of training them again. The table is written to
-OUT/ablation.md and OUT/ablation.json. Training reads the training split only and never the masks file.
+OUT/ablation.md and OUT/ablation.json. Training reads the training split only; the six Table-4 variants
+never read the masks file. The Table-1 reference variants (condinst_full, pointsup, lwsis_pointsup) DO
+train on ground-truth masks (seg2d.supervision); with any of them the Table 1 layout is written as well,
+to OUT/table1.md and OUT/table1.json, those rows marked as using GT masks / points.
 """
 from __future__ import annotations
 
@@ -20,7 +24,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from seg2d.config import VARIANTS  # noqa: E402  (the paper's Table 4 rows, in order)
+from seg2d.config import ALL_VARIANTS, VARIANTS  # noqa: E402  (Table 4 rows in order, + Table 1's references)
 
 
 def run(cmd: list[str]) -> None:
@@ -36,7 +40,7 @@ def main(argv=None) -> int:
     ap.add_argument("--val-split", default="synthetic_val")
     ap.add_argument("--out", required=True)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=VARIANTS)
+    ap.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=ALL_VARIANTS)
     ap.add_argument("--reuse", nargs="*", default=[], metavar="RUN", help="evaluated run folders (holding eval/)")
     ap.add_argument("--threads", type=int, help="torch intra-op threads per run")
     args = ap.parse_args(argv)

@@ -1,7 +1,9 @@
-"""The ablation table (LWSIS Table 4 layout) from several evaluated runs: variants x seeds, mean +- std.
+"""The ablation table (LWSIS Table 4 layout) and the Table 1 layout from evaluated runs: variants x seeds, mean +- std.
 
 Each run folder holds the ``metrics.json`` that :func:`seg2d.evaluate.evaluate` wrote (directly or in
-``eval/``). Rows follow the paper: BoxInst, + PLA, + GCR-image, + GCR-geometry, + PLA + GCR-image, + all.
+``eval/``). Table 4 rows follow the paper: BoxInst, + PLA, + GCR-image, + GCR-geometry, + PLA + GCR-image,
++ all. Table 1 puts the labelled reference rows (which train on ground-truth masks or GT-labelled points,
+``seg2d.config.REFERENCE_VARIANTS``) above BoxInst and LWSIS: CondInst (full masks), PointSup, PointSup + LWSIS.
 """
 from __future__ import annotations
 
@@ -13,9 +15,10 @@ from scenes.errors import DataError
 from scenes.fileio import atomic_write_bytes, atomic_write_json, read_json
 
 from .coco_eval import METRICS
-from .config import VARIANTS
+from .config import REFERENCE_VARIANTS, VARIANTS
 
-__all__ = ["ROWS", "ablation_table", "find_metrics", "markdown_table", "write_table"]
+__all__ = ["ROWS", "TABLE1_ROWS", "ablation_table", "find_metrics", "markdown_table", "table1", "table1_markdown",
+           "write_table"]
 
 # variant -> (row label, PLA, GCR image, GCR geometry), in the paper's order.
 ROWS = {
@@ -27,6 +30,16 @@ ROWS = {
     "lwsis": ("+ all (LWSIS)", True, True, True),
 }
 assert tuple(ROWS) == VARIANTS
+
+# variant -> (row label, annotation used in training, whether it reads GT masks), in Table 1's order.
+TABLE1_ROWS = {
+    "condinst_full": ("CondInst (fully supervised, GT masks)", "GT masks", True),
+    "pointsup": ("PointSup (10 GT-labelled points per box)", "boxes + GT points", True),
+    "lwsis_pointsup": ("PointSup + LWSIS (PLA + GCR)", "boxes + GT points + LiDAR", True),
+    "boxinst": ("BoxInst", "boxes", False),
+    "lwsis": ("LWSIS", "boxes + LiDAR", False),
+}
+assert set(TABLE1_ROWS) == set(REFERENCE_VARIANTS) | {"boxinst", "lwsis"}
 
 
 def find_metrics(run: str | Path) -> Path:
@@ -43,12 +56,8 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
     return m, sd
 
 
-def ablation_table(runs: Iterable[str | Path]) -> dict:
-    """{"rows": [{variant, label, pla, gcr_img, gcr_geo, seeds, <metric>: {mean, std, values}, delta_AP}], ...}.
-
-    std is the sample standard deviation over seeds (0 with one seed); delta_AP is the mean AP minus
-    BoxInst's mean AP. A (variant, seed) pair evaluated twice is an error.
-    """
+def _gather(runs: Iterable[str | Path]) -> tuple[dict[str, dict[int, dict]], list[str]]:
+    """{variant: {seed: metrics}} and the metrics files read; a (variant, seed) pair twice is an error."""
     by_variant: dict[str, dict[int, dict]] = {}
     sources = []
     for run in runs:
@@ -62,22 +71,50 @@ def ablation_table(runs: Iterable[str | Path]) -> dict:
             raise DataError(path, "seed", f"{m['variant']} seed {m['seed']} appears twice")
         seeds[m["seed"]] = m
         sources.append(str(path))
-    rows = []
-    for variant, (label, pla, gi, gg) in ROWS.items():
-        if variant not in by_variant:
-            continue
-        ms = [by_variant[variant][s] for s in sorted(by_variant[variant])]
-        row = {"variant": variant, "label": label, "pla": pla, "gcr_img": gi, "gcr_geo": gg,
-               "seeds": sorted(by_variant[variant])}
-        for key in METRICS:
-            vals = [m[key] for m in ms if m.get(key) is not None]
-            row[key] = dict(zip(("mean", "std"), _mean_std(vals)), values=vals) if vals else None
-        row["per_class"] = {c: _mean_std([m["per_class"][c] for m in ms])[0]
-                            for c in ms[0].get("per_class", {}) if all(m["per_class"].get(c) is not None for m in ms)}
-        rows.append(row)
+    return by_variant, sources
+
+
+def _stats(variant: str, by_seed: dict[int, dict]) -> dict:
+    """Seeds, mean / std / values of every metric, per-class mean AP and delta_AP (filled later)."""
+    ms = [by_seed[s] for s in sorted(by_seed)]
+    row: dict = {"variant": variant, "seeds": sorted(by_seed)}
+    for key in METRICS:
+        vals = [m[key] for m in ms if m.get(key) is not None]
+        row[key] = dict(zip(("mean", "std"), _mean_std(vals)), values=vals) if vals else None
+    row["per_class"] = {c: _mean_std([m["per_class"][c] for m in ms])[0]
+                        for c in ms[0].get("per_class", {}) if all(m["per_class"].get(c) is not None for m in ms)}
+    return row
+
+
+def _add_delta(rows: list[dict]) -> None:
     base = next((r for r in rows if r["variant"] == "boxinst"), None)
     for r in rows:
         r["delta_AP"] = None if base is None or r["AP"] is None else r["AP"]["mean"] - base["AP"]["mean"]
+
+
+def ablation_table(runs: Iterable[str | Path]) -> dict:
+    """{"rows": [{variant, label, pla, gcr_img, gcr_geo, seeds, <metric>: {mean, std, values}, delta_AP}], ...}.
+
+    std is the sample standard deviation over seeds (0 with one seed); delta_AP is the mean AP minus
+    BoxInst's mean AP. A (variant, seed) pair evaluated twice is an error. Runs of other variants (the
+    reference rows) are left to :func:`table1`.
+    """
+    by_variant, sources = _gather(runs)
+    rows = [{"variant": v, "label": label, "pla": pla, "gcr_img": gi, "gcr_geo": gg, **_stats(v, by_variant[v])}
+            for v, (label, pla, gi, gg) in ROWS.items() if v in by_variant]
+    _add_delta(rows)
+    return {"rows": rows, "sources": sources}
+
+
+def table1(runs: Iterable[str | Path]) -> dict:
+    """Table 1 layout: {"rows": [{variant, label, supervision, gt_masks, seeds, <metric>, delta_AP}], ...}.
+
+    ``gt_masks`` marks the rows that trained on ground-truth masks or points labelled from them.
+    """
+    by_variant, sources = _gather(runs)
+    rows = [{"variant": v, "label": label, "supervision": sup, "gt_masks": gt, **_stats(v, by_variant[v])}
+            for v, (label, sup, gt) in TABLE1_ROWS.items() if v in by_variant]
+    _add_delta(rows)
     return {"rows": rows, "sources": sources}
 
 
@@ -101,10 +138,31 @@ def markdown_table(table: dict, metrics: tuple[str, ...] = METRICS) -> str:
     return "\n".join(lines) + "\n"
 
 
+def table1_markdown(table: dict, metrics: tuple[str, ...] = METRICS) -> str:
+    """Paper Table 1 layout: the annotation each row trained on, whether it read GT masks, then the metrics."""
+    head = ["method", "annotation", "GT masks in training", *metrics, "Δ AP", "seeds"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in table["rows"]:
+        cells = [r["label"], r["supervision"], "yes (reference)" if r["gt_masks"] else "no"]
+        cells += [_cell(r[key], len(r["seeds"])) for key in metrics]
+        cells.append("–" if r["delta_AP"] is None else f"{r['delta_AP']:+.2f}")
+        cells.append(",".join(str(s) for s in r["seeds"]))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def write_table(runs: Iterable[str | Path], out: str | Path) -> dict:
-    """Write ``out/ablation.md`` and ``out/ablation.json``; returns the table."""
+    """Write ``out/ablation.md`` and ``out/ablation.json`` (Table 4); returns that table.
+
+    When a reference variant is among the runs, also ``out/table1.md`` and ``out/table1.json``.
+    """
+    runs = list(runs)
     table = ablation_table(runs)
     out = Path(out)
     atomic_write_json(out / "ablation.json", table, indent=1)
     atomic_write_bytes(out / "ablation.md", markdown_table(table).encode())
+    t1 = table1(runs)
+    if any(r["variant"] in REFERENCE_VARIANTS for r in t1["rows"]):
+        atomic_write_json(out / "table1.json", t1, indent=1)
+        atomic_write_bytes(out / "table1.md", table1_markdown(t1).encode())
     return table

@@ -14,6 +14,8 @@ from scenes.config import ConfigError, require
 from .train_config import DataConfig, TrainConfig
 
 __all__ = [
+    "ALL_VARIANTS",
+    "REFERENCE_VARIANTS",
     "VARIANTS",
     "BackboneConfig",
     "BoxInstConfig",
@@ -24,6 +26,7 @@ __all__ = [
     "FCOSConfig",
     "FPNConfig",
     "GCRConfig",
+    "GTConfig",
     "PLAConfig",
     "Seg2DConfig",
     "TrainConfig",
@@ -38,6 +41,14 @@ VARIANTS = (
     "boxinst_pla_gcr_img",
     "lwsis",
 )
+
+# The labelled reference rows of LWSIS Table 1. They read GROUND-TRUTH MASKS (only through
+# seg2d.supervision), so they are ceilings / other annotation budgets, not weak results:
+# condinst_full: CondInst's dice loss against each box's GT mask (full mask supervision);
+# pointsup: PointSup, 10 GT-labelled points per box (point annotations);
+# lwsis_pointsup: PointSup + PLA + GCR (image and geometry), LWSIS's LiDAR losses on top.
+REFERENCE_VARIANTS = ("condinst_full", "pointsup", "lwsis_pointsup")
+ALL_VARIANTS = VARIANTS + REFERENCE_VARIANTS
 
 
 _require = require
@@ -259,6 +270,25 @@ class GCRConfig:
 
 
 @dataclass(frozen=True)
+class GTConfig:
+    """Ground-truth supervision of the reference variants (``REFERENCE_VARIANTS``); the weak ones ignore it.
+
+    ``points_per_box`` points are drawn uniformly in each model-input box with a stream that is a function
+    of (``point_seed``, camera token) and labelled from the GT mask (PointSup's annotator simulation).
+    """
+
+    mask_weight: float = 1.0  # condinst_full: CondInst's dice loss
+    points_per_box: int = 10  # pointsup, lwsis_pointsup
+    point_weight: float = 1.0  # their BCE at the GT points
+    point_seed: int = 0
+
+    def __post_init__(self) -> None:
+        _require(self.mask_weight >= 0, "mask_weight", "must be >= 0")
+        _require(self.points_per_box >= 1, "points_per_box", f"must be >= 1, got {self.points_per_box!r}")
+        _require(self.point_weight >= 0, "point_weight", "must be >= 0")
+
+
+@dataclass(frozen=True)
 class ComputeConfig:
     """Numerics of training and inference.
 
@@ -286,13 +316,15 @@ class Seg2DConfig:
     boxinst: BoxInstConfig = field(default_factory=BoxInstConfig)
     pla: PLAConfig = field(default_factory=PLAConfig)
     gcr: GCRConfig = field(default_factory=GCRConfig)
+    gt: GTConfig = field(default_factory=GTConfig)  # reference variants only
     compute: ComputeConfig = field(default_factory=ComputeConfig)
     # How to train and which weak labels to build (seg2d.train_config); inference ignores both.
     train: TrainConfig = field(default_factory=TrainConfig)
     data: DataConfig = field(default_factory=DataConfig)
 
     def __post_init__(self) -> None:
-        _require(self.variant in VARIANTS, "variant", f"must be one of {', '.join(VARIANTS)}; got {self.variant!r}")
+        _require(self.variant in ALL_VARIANTS, "variant",
+                 f"must be one of {', '.join(ALL_VARIANTS)}; got {self.variant!r}")
         _positive(self.num_classes, "num_classes")
         n_levels = len(self.fpn.strides)
         _require(len(self.fcos.sizes_of_interest) == n_levels - 1, "fcos.sizes_of_interest",
@@ -308,19 +340,30 @@ class Seg2DConfig:
 
     @property
     def use_pla(self) -> bool:
-        return self.variant in ("boxinst_pla", "boxinst_pla_gcr_img", "lwsis")
+        return self.variant in ("boxinst_pla", "boxinst_pla_gcr_img", "lwsis", "lwsis_pointsup")
 
     @property
     def use_gcr(self) -> bool:
-        return self.variant in ("boxinst_gcr_img", "boxinst_gcr_geo", "boxinst_pla_gcr_img", "lwsis")
+        return self.variant in ("boxinst_gcr_img", "boxinst_gcr_geo", "boxinst_pla_gcr_img", "lwsis", "lwsis_pointsup")
 
     @property
     def gcr_use_img(self) -> bool:
-        return self.variant in ("boxinst_gcr_img", "boxinst_pla_gcr_img", "lwsis")
+        return self.variant in ("boxinst_gcr_img", "boxinst_pla_gcr_img", "lwsis", "lwsis_pointsup")
 
     @property
     def gcr_use_geo(self) -> bool:
-        return self.variant in ("boxinst_gcr_geo", "lwsis")
+        return self.variant in ("boxinst_gcr_geo", "lwsis", "lwsis_pointsup")
+
+    @property
+    def uses_gt_masks(self) -> bool:
+        """Whether training reads ground-truth masks (the Table-1 reference rows, via seg2d.supervision)."""
+        return self.variant in REFERENCE_VARIANTS
+
+    @property
+    def mask_supervision(self) -> str:
+        """What supervises the masks: "box" (BoxInst projection + pairwise), "mask" (CondInst dice against
+        the GT mask) or "points" (PointSup BCE at GT-labelled points)."""
+        return {"condinst_full": "mask", "pointsup": "points", "lwsis_pointsup": "points"}.get(self.variant, "box")
 
     @property
     def needs_lidar_labels(self) -> bool:

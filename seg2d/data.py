@@ -12,14 +12,16 @@ Per camera image of a keyframe (nothing here reads ground-truth masks; ``scenes.
    points seen by this camera are dropped (occluded or far objects: see :class:`seg2d.train_config.DataConfig`).
 
 Every variant gets the same images and boxes; the PLA/GCR arrays are always built (they decide the box
-filter) and only the variants that use them read them.
+filter) and only the variants that use them read them. Each box keeps its ``sample_annotation`` token
+(``TrainImage.box_tokens``): the reference variants join their ground-truth masks on it, in
+:mod:`seg2d.supervision` and nowhere here (``TrainImage.gt`` carries what that module built).
 """
 from __future__ import annotations
 
 import hashlib
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import cv2
 import numpy as np
@@ -32,6 +34,9 @@ from scenes.structures import Sample
 from .config import Seg2DConfig
 from .pla import pla_labels
 from .targets import ImageTargets, batch_images
+
+if TYPE_CHECKING:  # the type only: importing seg2d.supervision here would make the weak path depend on it
+    from .supervision import GTSupervision
 
 __all__ = ["DataSource", "TrainImage", "collate", "image_rng", "prepare_sample", "scaled_intrinsic"]
 
@@ -60,11 +65,18 @@ class TrainImage:
     gcr_coords: np.ndarray  # [K, G, 2] float32 GCR nodes
     gcr_xyz: np.ndarray  # [K, G, 3] float32 their LiDAR-frame positions
     gcr_valid: np.ndarray  # [K, G] bool
+    box_tokens: np.ndarray | None = None  # [K] unicode sample_annotation tokens; None: "" each
     sample_token: str = ""
     camera: str = ""
     camera_token: str = ""
+    gt: "GTSupervision | None" = None  # ground-truth supervision, reference variants only (seg2d.supervision)
 
-    ARRAYS = ("image", "boxes", "labels", "point_coords", "point_labels", "gcr_coords", "gcr_xyz", "gcr_valid")
+    ARRAYS = ("image", "boxes", "labels", "point_coords", "point_labels", "gcr_coords", "gcr_xyz", "gcr_valid",
+              "box_tokens")
+
+    def __post_init__(self) -> None:
+        if self.box_tokens is None:
+            self.box_tokens = np.full(len(self.labels), "", dtype="<U1")
 
     def flipped(self) -> "TrainImage":
         """Mirror left-right. Pixel centres sit at integers, so x maps to W - 1 - x; 3D positions stay."""
@@ -74,8 +86,9 @@ class TrainImage:
         pc, gc = self.point_coords.copy(), self.gcr_coords.copy()
         pc[..., 0] = (w - 1) - pc[..., 0]
         gc[..., 0] = (w - 1) - gc[..., 0]
+        gt = self.gt.flipped(w) if self.gt is not None else None
         return replace(self, image=np.ascontiguousarray(self.image[:, ::-1]), boxes=boxes, point_coords=pc,
-                       gcr_coords=gc)
+                       gcr_coords=gc, gt=gt)
 
     def targets(self) -> ImageTargets:
         """The model-side targets (torch tensors on the CPU; ``.to(device)`` moves them)."""
@@ -85,7 +98,7 @@ class TrainImage:
         return ImageTargets(boxes=t(self.boxes, np.float32).reshape(-1, 4), labels=t(self.labels, np.int64),
                             point_coords=t(self.point_coords, np.float32), point_labels=t(self.point_labels, np.float32),
                             gcr_coords=t(self.gcr_coords, np.float32), gcr_xyz=t(self.gcr_xyz, np.float32),
-                            gcr_valid=t(self.gcr_valid, bool))
+                            gcr_valid=t(self.gcr_valid, bool), **(self.gt.tensors() if self.gt is not None else {}))
 
     def arrays(self) -> dict[str, np.ndarray]:
         return {name: getattr(self, name) for name in self.ARRAYS}
@@ -148,6 +161,7 @@ def prepare_sample(sample: Sample, cfg: Seg2DConfig) -> list[TrainImage]:
         out.append(TrainImage(
             image=np.ascontiguousarray(image), boxes=boxes2d[cand][keep].astype(np.float32),
             labels=boxes3d.labels[cand][keep].astype(np.int64),
+            box_tokens=np.asarray(boxes3d.tokens[cand][keep], dtype=str).reshape(-1),
             point_coords=pla.point_coords[keep], point_labels=pla.point_labels[keep],
             gcr_coords=pla.gcr_coords[keep], gcr_xyz=pla.gcr_xyz[keep], gcr_valid=pla.gcr_valid[keep],
             sample_token=sample.token, camera=name, camera_token=cam.token))

@@ -28,7 +28,7 @@ from .distributed import DistInfo, barrier
 
 __all__ = ["PreparedImages", "cache_root", "labels_key"]
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2  # 2: TrainImage.box_tokens (the sample_annotation token of each box)
 
 
 def cache_root(cache_dir: str | Path | None = None) -> Path:
@@ -74,6 +74,8 @@ class PreparedImages(Sequence[TrainImage]):
                 self._write_index(reader, index_path)
             barrier()
         index = read_json(index_path, "seg2d prepared-image index")
+        # Every prepared sample in order, negatives included (seg2d.supervision prepares per sample).
+        self.sample_tokens = list(dict.fromkeys(e["sample_token"] for e in index["images"]))
         keep_empty = cfg.data.keep_empty_images
         self.entries = [e for e in index["images"] if keep_empty or e["num_boxes"] > 0]
         if not self.entries:
@@ -116,6 +118,12 @@ class PreparedImages(Sequence[TrainImage]):
         with np.load(self._file(e["sample_token"])) as z:
             arrays = {name: z[f"{cam}.{name}"] for name in TrainImage.ARRAYS}
         return TrainImage.from_arrays(arrays, e["sample_token"], cam, e["camera_token"])
+
+    def sample_images(self, sample_token: str) -> list[TrainImage]:
+        """Every camera image of one prepared sample (images without boxes too), in ``data.cameras`` order."""
+        with np.load(self._file(sample_token)) as z:
+            return [TrainImage.from_arrays({name: z[f"{cam}.{name}"] for name in TrainImage.ARRAYS}, sample_token,
+                                           cam, str(z[f"{cam}.camera_token"])) for cam in self.cfg.data.cameras]
 
     @property
     def num_boxes(self) -> int:

@@ -1,9 +1,13 @@
-"""The weakly supervised mask losses of the segmenter: which proposals, which targets, which weights.
+"""The mask losses of the segmenter: which proposals, which targets, which weights.
 
 Per image, the positive FCOS locations are the mask proposals; at most ``max_proposals_per_image`` of
 them are kept, spread evenly over the ground-truth boxes and ranked by class probability * centerness
 (CondInst's TOPK_PROPOSALS_PER_IM). Each proposal's mask is then supervised by its box (BoxInst
 projection and colour pairwise terms) and, per variant, by the LiDAR points (PLA) and graph (GCR).
+
+The Table-1 reference variants replace the box terms (``supervision``): "mask" is CondInst's dice loss
+against the box's ground-truth mask on the stride-4 grid ("loss_mask"), "points" is PointSup's BCE at
+GT-labelled points ("loss_gt_point"). Their targets come from :mod:`seg2d.supervision` only.
 """
 from __future__ import annotations
 
@@ -12,8 +16,10 @@ from typing import Sequence
 import torch
 from torch import nn
 
-from .boxinst_losses import box_bitmasks, color_similarity, pairwise_loss_map, pairwise_weights, projection_loss
-from .config import BoxInstConfig, GCRConfig, PLAConfig
+from .boxinst_losses import (
+    box_bitmasks, color_similarity, dice_loss, pairwise_loss_map, pairwise_weights, projection_loss,
+)
+from .config import BoxInstConfig, GCRConfig, GTConfig, PLAConfig
 from .distributed import reduce_mean
 from .dynamic_mask_head import DynamicMaskHead
 from .fcos import FCOSOutputs
@@ -22,7 +28,9 @@ from .gcr import gcr_edges, gcr_loss
 from .pla_loss import point_loss, propagate_labels, sample_point_logits, subsample_points
 from .targets import ImageTargets
 
-__all__ = ["WeakMaskLoss", "select_proposals", "warmup_factor"]
+__all__ = ["SUPERVISIONS", "WeakMaskLoss", "gt_mask_cells", "select_proposals", "warmup_factor"]
+
+SUPERVISIONS = ("box", "mask", "points")  # Seg2DConfig.mask_supervision
 
 
 def warmup_factor(iteration: int, warmup_iters: int) -> float:
@@ -55,8 +63,26 @@ def select_proposals(out: FCOSOutputs, targets: FCOSTargets, per_image: int) -> 
     return torch.cat(im_all), torch.cat(loc_all)
 
 
+def gt_mask_cells(masks: torch.Tensor, mask_hw: tuple[int, int], stride: int = 4) -> torch.Tensor:
+    """[K, H, W] model-input masks -> [K, Hm, Wm] float {0, 1} on the stride grid of the padded batch.
+
+    Cell k takes pixel k * stride + stride // 2 (where :func:`box_bitmasks` samples the boxes); cells over
+    the padding are 0, as CondInst pads its GT bitmasks.
+    """
+    hm, wm = mask_hw
+    start = stride // 2
+    cells = masks[:, start::stride, start::stride][:, :hm, :wm].to(torch.float32)
+    out = cells.new_zeros((masks.shape[0], hm, wm))
+    out[:, : cells.shape[1], : cells.shape[2]] = cells
+    return out
+
+
 class WeakMaskLoss(nn.Module):
-    """BoxInst projection + pairwise, and optionally the PLA point loss and the GCR loss."""
+    """BoxInst projection + pairwise, and optionally the PLA point loss and the GCR loss.
+
+    ``supervision`` "mask" or "points" (the reference variants, with ``gt`` their weights) replaces the
+    projection + pairwise terms by CondInst's GT-mask dice or PointSup's GT point BCE.
+    """
 
     def __init__(
         self,
@@ -68,8 +94,13 @@ class WeakMaskLoss(nn.Module):
         max_proposals_per_image: int = 64,
         mask_stride: int = 4,
         feat_stride: int = 8,
+        supervision: str = "box",
+        gt: GTConfig | None = None,
     ) -> None:
         super().__init__()
+        if supervision not in SUPERVISIONS:
+            raise ValueError(f"supervision must be one of {SUPERVISIONS}, got {supervision!r}")
+        self.supervision, self.gt = supervision, gt if gt is not None else GTConfig()
         self.boxinst, self.pla, self.gcr = boxinst, pla, gcr
         self.gcr_use_img, self.gcr_use_geo = gcr_use_img, gcr_use_geo
         self.max_proposals = max_proposals_per_image
@@ -115,33 +146,51 @@ class WeakMaskLoss(nn.Module):
         # Per image ground truth at mask resolution, then gathered per proposal through a global GT index.
         offsets = torch.tensor([0] + [len(t.boxes) for t in targets], device=logits.device).cumsum(0)
         gt_glob = offsets[im_inds] + fcos_targets.gt_inds[im_inds, loc_inds]  # [P]
-        bitmasks = torch.cat([box_bitmasks(t.boxes, (hm, wm), self.mask_stride) for t in targets])[gt_glob]
-        valid = torch.zeros(images.shape[0], images.shape[2], images.shape[3], device=images.device)
-        for b, (h, w) in enumerate(image_sizes):
-            valid[b, :h, :w] = 1.0
         cfg = self.boxinst
-        sims = torch.stack([
-            color_similarity(images[b], valid[b], self.mask_stride, cfg.pairwise_size, cfg.pairwise_dilation)
-            for b in range(images.shape[0])
-        ])  # [B, 8, Hm, Wm]
-        pw_weights = pairwise_weights(sims[im_inds], bitmasks, cfg.color_thresh)  # [P, 8, Hm, Wm]
+        if self.supervision == "box":
+            bitmasks = torch.cat([box_bitmasks(t.boxes, (hm, wm), self.mask_stride) for t in targets])[gt_glob]
+            valid = torch.zeros(images.shape[0], images.shape[2], images.shape[3], device=images.device)
+            for b, (h, w) in enumerate(image_sizes):
+                valid[b, :h, :w] = 1.0
+            sims = torch.stack([
+                color_similarity(images[b], valid[b], self.mask_stride, cfg.pairwise_size, cfg.pairwise_dilation)
+                for b in range(images.shape[0])
+            ])  # [B, 8, Hm, Wm]
+            pw_weights = pairwise_weights(sims[im_inds], bitmasks, cfg.color_thresh)  # [P, 8, Hm, Wm]
+            sup_count = pw_weights.sum()
+        elif self.supervision == "mask":
+            gt_cells = torch.cat([gt_mask_cells(self._require(t.gt_masks, "gt_masks"), (hm, wm), self.mask_stride)
+                                  for t in targets])[gt_glob]  # [P, Hm, Wm]
+            sup_count = logits.new_zeros(())  # the dice is a mean over proposals
+        else:
+            gt_coords = torch.cat([self._require(t.gt_point_coords, "gt_point_coords") for t in targets])[gt_glob]
+            gt_labels = torch.cat([self._require(t.gt_point_labels, "gt_point_labels") for t in targets])[gt_glob]
+            sup_count = (gt_labels >= 0).sum().to(logits.dtype)
         point_t = self._point_targets(guide_feats, targets, image_sizes, gt_glob, generator) if self.pla else None
         if gcr_feats is None:
             gcr_feats = (guide_feats, self.feat_stride)
         gcr_t = self._gcr_targets(*gcr_feats, targets, gt_glob) if self.gcr else None
         zero_count = logits.new_zeros(())
+        # Slot 1 normalises the supervision term: pairwise edges (box), labelled GT points (points).
         counts = torch.stack((
-            logits.new_tensor(float(len(im_inds))), pw_weights.sum(),
+            logits.new_tensor(float(len(im_inds))), sup_count,
             (point_t[1] >= 0).sum().to(logits.dtype) if point_t is not None else zero_count,
             (gcr_t[0] > 0).sum().to(logits.dtype) if gcr_t is not None else zero_count,
         ))
         # A normaliser can only be 0 where its loss sums nothing, so any positive floor is exact.
         n_prop, n_pair, n_point, n_edge = reduce_mean(counts).clamp(min=1e-6).unbind()
         losses: dict[str, torch.Tensor] = {}
-        losses["loss_prj"] = cfg.projection_weight * projection_loss(logits.sigmoid(), bitmasks, n_prop)
-        losses["loss_pairwise"] = cfg.pairwise_weight * warmup_factor(iteration, cfg.warmup_iters) * (
-            (pairwise_loss_map(logits, cfg.pairwise_size, cfg.pairwise_dilation) * pw_weights).sum() / n_pair
-        )
+        if self.supervision == "box":
+            losses["loss_prj"] = cfg.projection_weight * projection_loss(logits.sigmoid(), bitmasks, n_prop)
+            losses["loss_pairwise"] = cfg.pairwise_weight * warmup_factor(iteration, cfg.warmup_iters) * (
+                (pairwise_loss_map(logits, cfg.pairwise_size, cfg.pairwise_dilation) * pw_weights).sum() / n_pair
+            )
+        elif self.supervision == "mask":
+            # CondInst: dice between the stride-4 mask probabilities and the GT mask, mean over proposals.
+            losses["loss_mask"] = self.gt.mask_weight * dice_loss(logits.sigmoid(), gt_cells).sum() / n_prop
+        else:
+            gl = sample_point_logits(logits[:, None], gt_coords, self.mask_stride)
+            losses["loss_gt_point"] = self.gt.point_weight * point_loss(gl, gt_labels, n_pair)
         if point_t is not None:
             pl = sample_point_logits(logits[:, None], point_t[0], self.mask_stride)
             losses["loss_point"] = (self.pla.loss_weight * warmup_factor(iteration, self.pla.warmup_iters)
@@ -153,8 +202,13 @@ class WeakMaskLoss(nn.Module):
         return losses
 
     def _loss_names(self) -> list[str]:
-        names = ["loss_prj", "loss_pairwise"]
+        names = {"box": ["loss_prj", "loss_pairwise"], "mask": ["loss_mask"], "points": ["loss_gt_point"]}[self.supervision]
         return names + (["loss_point"] if self.pla is not None else []) + (["loss_gcr"] if self.gcr is not None else [])
+
+    def _require(self, value: torch.Tensor | None, name: str) -> torch.Tensor:
+        if value is None:
+            raise ValueError(f"supervision {self.supervision!r} needs ImageTargets.{name} (seg2d.supervision builds it)")
+        return value
 
     def _point_targets(
         self,

@@ -1,4 +1,5 @@
-"""The LWSIS segmenter: ResNet or EfficientNet-Lite0 + FPN + FCOS/CondInst, trained with BoxInst (+ PLA, + GCR) losses."""
+"""The LWSIS segmenter: ResNet or EfficientNet-Lite0 + FPN + FCOS/CondInst, trained with BoxInst (+ PLA, + GCR) losses
+(or, for the Table-1 reference variants, CondInst's GT-mask dice or PointSup's GT-point loss)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
@@ -209,7 +210,7 @@ def build_model(cfg: Seg2DConfig) -> LWSISModel:
                     f.prior_prob, f.sizes_of_interest, f.focal_alpha, f.focal_gamma, f.center_sample_radius)
     mask_loss = WeakMaskLoss(cfg.boxinst, cfg.pla if cfg.use_pla else None, cfg.gcr if cfg.use_gcr else None,
                              cfg.gcr_use_img, cfg.gcr_use_geo, ci.max_proposals_per_image,
-                             mask_head.out_stride, GUIDE_STRIDE)
+                             mask_head.out_stride, GUIDE_STRIDE, cfg.mask_supervision, cfg.gt)
     model = LWSISModel(backbone, fpn, fcos, mask_branch, mask_head, mask_loss, f.score_thresh, f.pre_nms_topk,
                        f.nms_thresh, f.max_detections, guide_trunk=guide, guide_level=cfg.gcr.guide_level)
     # The CPU numerics the config asks for; training and loading call set_compute again for their device.

@@ -45,7 +45,9 @@ def batch_images(
 
 @dataclass
 class ImageTargets:
-    """Weak supervision of one image: 2D boxes and classes, plus the LiDAR-derived PLA / GCR inputs."""
+    """Supervision of one image: 2D boxes and classes, the LiDAR-derived PLA / GCR inputs and, for the
+    reference variants only (``Seg2DConfig.uses_gt_masks``, built by :mod:`seg2d.supervision`), the
+    ground-truth mask of each box or its GT-labelled points."""
 
     boxes: torch.Tensor  # [K, 4] x1, y1, x2, y2 pixels of the model input
     labels: torch.Tensor  # [K] class ids (CONVENTIONS order)
@@ -54,6 +56,9 @@ class ImageTargets:
     gcr_coords: torch.Tensor | None = None  # [K, G, 2]
     gcr_xyz: torch.Tensor | None = None  # [K, G, 3]
     gcr_valid: torch.Tensor | None = None  # [K, G] bool
+    gt_masks: torch.Tensor | None = None  # [K, H, W] bool, GT mask of each box at the model input (condinst_full)
+    gt_point_coords: torch.Tensor | None = None  # [K, P, 2] points drawn in each box (pointsup)
+    gt_point_labels: torch.Tensor | None = None  # [K, P] 1 / 0 from the GT mask
 
     def __post_init__(self) -> None:
         k = self.boxes.shape[0]
@@ -79,11 +84,17 @@ class ImageTargets:
         def f(t: torch.Tensor) -> torch.Tensor:
             return (t + 0.5) * factor - 0.5
 
+        if self.gt_masks is not None:
+            raise ValueError("ImageTargets.scaled: gt_masks are bitmasks at the model input; resize the image "
+                             "and rebuild them with seg2d.supervision instead")
+
         out = {"boxes": f(self.boxes)}
         if self.point_coords is not None:
             out["point_coords"] = f(self.point_coords)
         if self.gcr_coords is not None:
             out["gcr_coords"] = f(self.gcr_coords)
+        if self.gt_point_coords is not None:
+            out["gt_point_coords"] = f(self.gt_point_coords)
         return replace(self, **out)
 
     @classmethod

@@ -8,7 +8,9 @@
 - ``model_final.pt``: the trained model (what evaluation and painting load) and ``train_summary.json``;
 - ``snapshots/model_<iteration>.pt`` every ``train.snapshot_interval`` iterations when set (learning curves).
 
-Never reads ground-truth masks: the images come from :class:`seg2d.dataset.PreparedImages`.
+The weak variants never read ground-truth masks: their images come from
+:class:`seg2d.dataset.PreparedImages`. The Table-1 reference variants (``cfg.uses_gt_masks``) get their GT
+supervision attached by :class:`seg2d.supervision.SupervisedImages`, the one path that reads the masks.
 """
 from __future__ import annotations
 
@@ -33,6 +35,7 @@ from .dataset import PreparedImages
 from .model import build_model
 from .precision import resolve_dtype
 from .schedule import batch_plan, build_optimizer, lr_at, set_lr
+from .supervision import SupervisedImages
 
 __all__ = ["CHECKPOINT", "FINAL", "train"]
 
@@ -99,6 +102,8 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
         raise FileExistsError(f"{ckpt} exists: pass --resume to continue it, or use a new --out")
     out.mkdir(parents=True, exist_ok=True)
     images = PreparedImages(data, cfg, cache_dir, progress=progress, dist_info=info)
+    if cfg.uses_gt_masks:  # reference rows only: the weak variants must never reach the masks file
+        images = SupervisedImages(images, cache_dir, progress=progress, dist_info=info)
     torch.manual_seed(tc.seed)
     model = build_model(cfg).to(dev)
     model.set_compute(resolve_dtype(cfg.compute.precision, dev), cfg.compute.channels_last)
@@ -171,7 +176,7 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
     if info.is_main:
         save_checkpoint(final, model, cfg, {"variant": cfg.variant}, iteration=tc.iterations)
         atomic_write_json(out / "train_summary.json", {
-            "variant": cfg.variant, "seed": tc.seed, "iterations": tc.iterations, "resumed_from": start,
+            "variant": cfg.variant, "uses_gt_masks": cfg.uses_gt_masks, "seed": tc.seed, "iterations": tc.iterations, "resumed_from": start,
             "wall_s_this_call": round(wall, 1), "images_per_s": round((stop - start) * tc.batch_size / max(wall, 1e-9), 3),
             "train_images": len(images), "train_boxes": images.num_boxes, "world_size": info.world_size,
             "device": str(dev), "compute_dtype": str(model.compute_dtype).removeprefix("torch."),

@@ -57,3 +57,39 @@ def test_a_missing_run_is_trained_then_evaluated_on_the_validation_split(tmp_pat
     assert train[train.index("--seed") + 1] == "1" and train[train.index("--config") + 1].endswith("boxinst_pla.yaml")
     assert evaluate[evaluate.index("--split") + 1] == "synthetic_val"
     assert table[-3:-2] == [str(tmp_path / "boxinst_pla_s1")]
+
+
+def test_reference_variants_give_the_table1_layout_marked_as_using_gt_masks(tmp_path, monkeypatch):
+    mod = _script()
+    calls = []
+    real_run = mod.run
+
+    def record(cmd):
+        calls.append(cmd)
+        if "--table" in cmd:
+            real_run(cmd)
+
+    monkeypatch.setattr(mod, "run", record)
+    variants = ["condinst_full", "pointsup", "lwsis_pointsup", "boxinst", "lwsis"]
+    for ap, v in zip((30.0, 20.0, 22.0, 1.0, 3.0), variants):
+        _evaluated(tmp_path / f"{v}_s0", v, 0, ap)
+    assert mod.main(["--data", "D", "--out", str(tmp_path), "--seeds", "0", "--variants", *variants]) == 0
+    assert all("--table" in c for c in calls)
+    t1 = json.loads((tmp_path / "table1.json").read_text())
+    assert [r["variant"] for r in t1["rows"]] == variants
+    assert [r["gt_masks"] for r in t1["rows"]] == [True, True, True, False, False]
+    assert t1["rows"][0]["AP"]["mean"] == 30.0 and abs(t1["rows"][2]["delta_AP"] - 21.0) < 1e-9
+    md = (tmp_path / "table1.md").read_text().splitlines()
+    assert "GT masks in training" in md[0] and "yes (reference)" in md[2] and md[-1].split("|")[3].strip() == "no"
+    # Table 4 keeps its own rows: the references have no place among its check-mark columns.
+    t4 = json.loads((tmp_path / "ablation.json").read_text())
+    assert [r["variant"] for r in t4["rows"]] == ["boxinst", "lwsis"]
+
+
+def test_a_reference_variant_trains_from_its_own_config(tmp_path, monkeypatch):
+    mod = _script()
+    calls = []
+    monkeypatch.setattr(mod, "run", calls.append)
+    mod.main(["--data", "D", "--out", str(tmp_path), "--seeds", "0", "--variants", "pointsup"])
+    assert calls[0][calls[0].index("--config") + 1].endswith("pointsup.yaml")
+    assert (Path(calls[0][calls[0].index("--config") + 1])).is_file()

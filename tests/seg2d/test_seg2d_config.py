@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from seg2d.config import VARIANTS, ConfigError, Seg2DConfig
+from seg2d.config import REFERENCE_VARIANTS, VARIANTS, ConfigError, Seg2DConfig
 from seg2d.config_io import config_from_dict, config_to_dict, load_config
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "seg2d"
@@ -32,6 +32,25 @@ def test_each_ablation_yaml_loads_as_its_variant(variant):
     base = load_config(CONFIGS / "boxinst.yaml")
     assert (cfg.train, cfg.data, cfg.backbone, cfg.fcos, cfg.condinst) == (
         base.train, base.data, base.backbone, base.fcos, base.condinst)
+
+
+@pytest.mark.parametrize("variant", REFERENCE_VARIANTS)
+def test_each_reference_yaml_is_labelled_and_differs_only_in_the_losses(variant):
+    path = CONFIGS / f"{variant}.yaml"
+    assert "READS THE" in path.read_text().split("variant:")[0]  # the header says it trains on GT masks
+    cfg = load_config(path)
+    assert cfg.variant == variant and cfg.uses_gt_masks and cfg.gt.points_per_box == 10
+    assert cfg.mask_supervision == ("mask" if variant == "condinst_full" else "points")
+    lidar = variant == "lwsis_pointsup"
+    assert (cfg.use_pla, cfg.use_gcr, cfg.gcr_use_img, cfg.gcr_use_geo) == (lidar,) * 4
+    base = load_config(CONFIGS / ("lwsis.yaml" if lidar else "boxinst.yaml"))
+    assert (cfg.train, cfg.data, cfg.backbone, cfg.fpn, cfg.fcos, cfg.condinst, cfg.compute, cfg.pla, cfg.gcr) == (
+        base.train, base.data, base.backbone, base.fpn, base.fcos, base.condinst, base.compute, base.pla, base.gcr)
+
+
+def test_weak_variants_read_no_gt_masks():
+    cfgs = [load_config(CONFIGS / f"{v}.yaml") for v in VARIANTS]
+    assert not any(c.uses_gt_masks for c in cfgs) and {c.mask_supervision for c in cfgs} == {"box"}
 
 
 def test_the_lwsis_yaml_uses_the_paper_gcr_rule():
