@@ -23,8 +23,8 @@ condinst:
   head_channels: 8
   head_layers: 3
   max_proposals_per_image: 64
-# LWSIS released: pairwise warm-up 1k of 10k iterations (BoxInst: 10k of 90k); here 200 of 2000.
-boxinst: {pairwise_size: 3, pairwise_dilation: 2, color_thresh: 0.3, warmup_iters: 200}
+# LWSIS released: pairwise warm-up 1k of 10k iterations (BoxInst: 10k of 90k); here 300 of 3000.
+boxinst: {pairwise_size: 3, pairwise_dilation: 2, color_thresh: 0.3, warmup_iters: 300}
 # PLA: released-code window (30 px, steps 10/5, skip top 200 of 900 rows; scaled to the image height),
 # 100 points stored per instance and 20 drawn per iteration, point loss weight 0.1, warmed up;
 # label propagation (paper Eq. 6) is ours, the released code lacks it.
@@ -39,7 +39,7 @@ pla:
   store_points: 100
   train_points: 20
   loss_weight: 0.1
-  warmup_iters: 200
+  warmup_iters: 300
   propagate: true
   propagation_tau: 0.9
   propagation_radius: 1
@@ -47,15 +47,17 @@ pla:
 # small ops dominate the step; docs/BENCHMARKS.md). compute.precision: auto turns it on where it pays.
 compute: {precision: fp32, channels_last: true}
 # Training schedule (seg2d.train_config.TrainConfig). The same for every variant: the ablation changes
-# only the losses. Sized by measurement (docs/BENCHMARKS.md) so that the slowest variant trains on the
-# benchmark world in <= 12 min on the shared 2-core machine; the loss warm-ups keep LWSIS's released
-# ratio (1k of 10k iterations).
+# only the losses. Chosen on the held-out training scenes 10-11 (configs/splits, box AP against the weak
+# boxes and PLA point agreement; no val, no GT masks; docs/BENCHMARKS.md "seg2d learning curve"):
+# lr 3e-4 beat 1e-3 at every snapshot (the pretrained trunk wants the smaller step), and the curve still
+# rose at 2000 iterations; 3000 is what the 15-min-per-variant budget allows on 2 cores. The loss
+# warm-ups keep LWSIS's released ratio (1k of 10k iterations).
 train:
-  iterations: 2000
+  iterations: 3000
   batch_size: 2
   image_scale: 0.4        # 800x450 benchmark images -> 320x180 model input
   optimizer: adamw
-  lr: 0.001
+  lr: 0.0003
   weight_decay: 0.0001
   schedule: cosine
   warmup_iters: 100

@@ -33,15 +33,17 @@ gt: {mask_weight: 1.0, points_per_box: 10, point_weight: 1.0, point_seed: 0}
 # small ops dominate the step; docs/BENCHMARKS.md). compute.precision: auto turns it on where it pays.
 compute: {precision: fp32, channels_last: true}
 # Training schedule (seg2d.train_config.TrainConfig). The same for every variant: the ablation changes
-# only the losses. Sized by measurement (docs/BENCHMARKS.md) so that the slowest variant trains on the
-# benchmark world in <= 12 min on the shared 2-core machine; the loss warm-ups keep LWSIS's released
-# ratio (1k of 10k iterations).
+# only the losses. Chosen on the held-out training scenes 10-11 (configs/splits, box AP against the weak
+# boxes and PLA point agreement; no val, no GT masks; docs/BENCHMARKS.md "seg2d learning curve"):
+# lr 3e-4 beat 1e-3 at every snapshot (the pretrained trunk wants the smaller step), and the curve still
+# rose at 2000 iterations; 3000 is what the 15-min-per-variant budget allows on 2 cores. The loss
+# warm-ups keep LWSIS's released ratio (1k of 10k iterations).
 train:
-  iterations: 2000
+  iterations: 3000
   batch_size: 2
   image_scale: 0.4        # 800x450 benchmark images -> 320x180 model input
   optimizer: adamw
-  lr: 0.001
+  lr: 0.0003
   weight_decay: 0.0001
   schedule: cosine
   warmup_iters: 100
