@@ -1,6 +1,6 @@
 """The detector's configuration: frozen dataclasses that validate themselves and name the bad key.
 
-One :class:`DetectorConfig` describes a whole run: the point input (raw 5 or painted 16 channels), the
+One :class:`DetectorConfig` describes a whole run: the point input (raw or painted, scenes.layout), the
 voxel grid, the network, the targets, decoding, augmentation and the optimiser. YAML files under
 ``configs/det3d/`` load into it with :func:`load_detector_config` (the shared ``scenes.config`` loader:
 unknown keys and wrong types are errors naming the dotted key and the file).
@@ -10,13 +10,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, Optional
 
 from scenes.classes import DETECTION_CLASSES
 from scenes.config import ConfigError, build, load_config, require as _require, to_dict
-
-RAW_CHANNELS = 5          # x, y, z, intensity, time_lag (docs/CONVENTIONS.md, "Points")
-PAINTED_CHANNELS = 16     # the same 5, then background + 10 class scores
+from scenes.layout import PAINTED_DIMS, RAW_DIMS
 
 # CenterPoint's nuScenes task groups (its released nuScenes configs): one heatmap head per group.
 NUSCENES_TASKS: tuple[tuple[str, ...], ...] = (
@@ -30,20 +28,22 @@ CODE_WEIGHTS = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2)
 
 @dataclass(frozen=True)
 class PointsConfig:
-    """What a point of the input holds. ``channels`` 5 = raw, 16 = painted; nothing else may differ."""
+    """What a point of the input holds. ``channels``: None (the YAML default) takes the input's count, the raw
+    layout's or the painted store manifest's (:func:`det3d.dataset.input_config`); an explicit value, as older YAMLs
+    and every checkpoint carry, must match the input. A raw and a painted run differ in nothing else."""
 
-    channels: int = RAW_CHANNELS
+    channels: Optional[int] = None
     nsweeps: int = 10                 # keyframe included (devkit semantics)
     intensity_scale: float = 1.0 / 255.0  # CenterPoint feeds intensity / 255
 
     def __post_init__(self):
-        _require(self.channels in (RAW_CHANNELS, PAINTED_CHANNELS), "channels",
-                 f"must be {RAW_CHANNELS} (raw) or {PAINTED_CHANNELS} (painted), got {self.channels}")
+        _require(self.channels in (None, RAW_DIMS, PAINTED_DIMS), "channels",
+                 f"must be null (from the input), {RAW_DIMS} (raw) or {PAINTED_DIMS} (painted), got {self.channels}")
         _require(self.nsweeps >= 1, "nsweeps", "must be >= 1")
 
     @property
     def painted(self) -> bool:
-        return self.channels == PAINTED_CHANNELS
+        return self.channels == PAINTED_DIMS
 
 
 @dataclass(frozen=True)

@@ -1,12 +1,15 @@
 """The detector's dataset: nuScenes-schema samples -> voxelized, augmented, target-encoded examples.
 
-Points come from the reader (raw, 5 channels) or from a painting store (16 channels, same points),
-chosen by ``cfg.points.channels``, so a raw and a painted run differ only in the points. Every random
+Points come from the reader (raw) or from a painting store (painted: the same points, then the scores;
+scenes.layout), so a raw and a painted run differ only in the points. :func:`input_config` is the one
+place that reconciles ``cfg.points.channels`` with the input: the raw layout's count, or the count the
+painted store's manifest records. Every random
 choice of an example is drawn from ``numpy.random.default_rng([seed, epoch, index])``: the data of a
 run is a pure function of the seed, whatever the worker count, process count or resume point.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
@@ -19,6 +22,7 @@ from det3d.structures import DetExample
 from det3d.targets import encode_targets
 from det3d.voxelize import voxelize
 from scenes.errors import DataError
+from scenes.layout import PAINTED_DIMS, RAW_DIMS
 from scenes.reader import NuScenesReader
 from scenes.structures import Boxes3D
 
@@ -26,8 +30,30 @@ from scenes.structures import Boxes3D
 class PaintedSource(Protocol):
     """What det3d needs of ``painting.store.PaintedStore``."""
 
-    def load(self, sample_token: str) -> np.ndarray:  # float32 [N, 16]
+    @property
+    def channels(self) -> int:  # the manifest's channel count (scenes.layout.PAINTED_DIMS)
         ...
+
+    def load(self, sample_token: str) -> np.ndarray:  # float32 [N, channels]
+        ...
+
+
+def input_channels(painted: PaintedSource | None) -> int:
+    """Channels of the points a run reads: the raw layout's without a store, else the store's manifest's."""
+    return RAW_DIMS if painted is None else int(painted.channels)
+
+
+def input_config(cfg: DetectorConfig, painted: PaintedSource | None) -> DetectorConfig:
+    """``cfg`` with ``points.channels`` taken from the input (``None`` in the YAML) or checked against it (an
+    explicit value, as older YAMLs and every checkpoint hold); a mismatch is a DataError naming the key."""
+    have = input_channels(painted)
+    want = cfg.points.channels
+    if want is not None and want != have:
+        kind = {RAW_DIMS: "raw", PAINTED_DIMS: "painted"}
+        hint = "pass --painted DIR" if painted is None else "drop --painted, or drop points.channels from the YAML"
+        raise DataError(None, "points.channels", f"the config asks for {kind.get(want, want)} ({want}-channel) points "
+                                                 f"but the input is {kind.get(have, have)} ({have} channels): {hint}")
+    return replace(cfg, points=replace(cfg.points, channels=have))
 
 
 def select_sweeps(points: np.ndarray, nsweeps: int) -> np.ndarray:
@@ -51,18 +77,14 @@ class DetectionDataset(torch.utils.data.Dataset):
         reader: the split's samples (its ``nsweeps`` must equal ``cfg.points.nsweeps`` for raw input).
         cfg: the detector config.
         train: augment and encode targets (else: no augmentation, no targets).
-        painted: a painting store when ``cfg.points.channels == 16``.
+        painted: a painting store for painted points (``cfg.points.channels`` must agree: :func:`input_config`).
         gt_db: the GT-sampling database (training with ``augment.gt_sampling``).
         seed: the run's seed.
     """
 
     def __init__(self, reader: NuScenesReader, cfg: DetectorConfig, train: bool, painted: PaintedSource | None = None,
                  gt_db: GTDatabase | None = None, seed: int = 0):
-        if cfg.points.painted and painted is None:
-            raise DataError(None, "points.channels", "the config asks for painted (16-channel) points but no painted "
-                                                     "store was given (--painted DIR)")
-        if not cfg.points.painted and painted is not None:
-            raise DataError(None, "points.channels", "a painted store was given but the config asks for raw 5-channel points")
+        cfg = input_config(cfg, painted)
         if not cfg.points.painted and reader.nsweeps != cfg.points.nsweeps:
             raise DataError(None, "points.nsweeps", f"reader merges {reader.nsweeps} sweeps, config wants {cfg.points.nsweeps}")
         if train and cfg.augment.gt_sampling and gt_db is None:

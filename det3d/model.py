@@ -14,12 +14,16 @@ from det3d.decode import decode_predictions
 from det3d.head import CenterHead
 from det3d.neck import BEVNeck
 from det3d.structures import DetBatch, TaskPrediction
+from scenes.config import ConfigError
 from scenes.structures import Boxes3D
 
 
 class CenterPoint(nn.Module):
     def __init__(self, cfg: DetectorConfig):
         super().__init__()
+        if cfg.points.channels is None:
+            raise ConfigError("points.channels", "unresolved: build the model from a config resolved against its "
+                                                 "input (det3d.dataset.input_config)")
         self.cfg = cfg
         self.encoder = SparseEncoder(cfg.points.channels, cfg.voxel.grid_size, cfg.backbone)
         self.neck = BEVNeck(self.encoder.out_channels, cfg.neck)

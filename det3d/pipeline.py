@@ -22,7 +22,7 @@ import yaml
 from tqdm import tqdm
 
 from det3d.config import DetectorConfig, config_to_dict
-from det3d.dataset import DetectionDataset, PaintedSource, training_boxes
+from det3d.dataset import DetectionDataset, PaintedSource, input_config, training_boxes
 from det3d.distributed import DistInfo, barrier
 from det3d.eval import evaluate
 from det3d.eval.gt_loader import load_ground_truth
@@ -73,13 +73,10 @@ def open_reader(spec: DataSpec, cfg: DetectorConfig) -> NuScenesReader:
 
 
 def open_painted(spec: DataSpec, reader: NuScenesReader, cfg: DetectorConfig) -> PaintedSource | None:
-    """The painting store holding every sample of the split: ``painted/<split>`` or ``painted`` itself."""
-    if not cfg.points.painted:
-        if spec.painted:
-            raise DataError(spec.painted, "--painted", "given, but the config asks for raw 5-channel points")
-        return None
+    """The painting store holding every sample of the split, ``painted/<split>`` or ``painted`` itself; None
+    for raw input (no ``--painted``). ``det3d.dataset.input_config`` then checks ``cfg`` against it."""
     if not spec.painted:
-        raise DataError(None, "points.channels", "the config asks for painted points: pass --painted DIR")
+        return None
     from painting.store import PaintedStore
     root = Path(spec.painted)
     tried = []
@@ -139,6 +136,7 @@ def train_detector(cfg: DetectorConfig, train: DataSpec, out: str | Path, device
     commit = git_commit()
     reader = open_reader(train, cfg)
     painted = open_painted(train, reader, cfg)
+    cfg = input_config(cfg, painted)       # points.channels from the input: config.yaml and model.pt record it
     db = None
     if cfg.augment.gt_sampling:
         db = prepare_gt_database(cfg, reader, painted, Path(gt_db_dir) if gt_db_dir else out / "gt_database",

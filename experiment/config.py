@@ -77,8 +77,8 @@ class PaintStageConfig:
 
 @dataclass(frozen=True)
 class Det3DStageConfig:
-    raw: str = "configs/det3d/synthetic_raw.yaml"
-    painted: str = "configs/det3d/synthetic_painted.yaml"
+    raw: str = "configs/det3d/synthetic_raw.yaml"    # serves every row: channels come from the input
+    painted: Optional[str] = None        # older presets name a painted copy; None: the painted rows use ``raw``
     overrides: tuple[str, ...] = ()      # --set for every detector run (raw and painted alike)
     threads: Optional[int] = None
 

@@ -152,7 +152,7 @@ class Recipe:
     def det3d_stage(self, row: str, seed: int) -> Stage:
         c, d = self.cfg.det3d, self.cfg.data
         folder = self.layout.det3d(row, seed)
-        config = c.raw if row == "raw" else c.painted
+        config = c.painted if row != "raw" and c.painted else c.raw    # the row is recorded in the stage key
         painted = [] if row == "raw" else ["--painted", str(self.layout.painted(paint_source(row, seed)))]
         source = "raw" if row == "raw" else paint_source(row, seed)
         gt_db = self.layout.out / "det3d" / "gt_database" / source  # shared by the seeds of a row

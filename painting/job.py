@@ -117,7 +117,7 @@ class JobReport:
 
 
 def paint_sample(sample: Sample, source: ScoreSource, config: PaintConfig) -> np.ndarray:
-    """Painted [N, 16] points of one sample."""
+    """Painted [N, PAINTED_DIMS] points of one sample (scenes.layout)."""
     maps = source.score_maps(sample)
     return paint_with_config(sample.points, views_from_sample(sample, maps), config).painted
 

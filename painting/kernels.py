@@ -2,7 +2,7 @@
 
 Design (measured in scripts/bench_painting.py, docs/BENCHMARKS.md):
 - float32 arithmetic throughout (points are float32; pixel error from float32 matrices stays < 1e-3 px),
-  one reciprocal per projection, no temporaries: a point is read once and its 16 output floats written once.
+  one reciprocal per projection, no temporaries: a point is read once and its PAINTED_DIMS output floats written once.
 - Work is split into chunks of ``CHUNK`` points interleaved over the threads (load balance: points behind
   all cameras are cheap). Inside a chunk the loop runs camera-outer so that each camera's score map is
   fetched from the typed list once per chunk and its gathers stay local; a per-thread scratch holds the
@@ -26,7 +26,10 @@ from numba import prange, types
 from llvmlite import ir
 from numba.extending import intrinsic, overload
 
-NS = 11            # score channels: background + 10 classes
+from scenes.layout import NUM_SCORE_CHANNELS, RAW_DIMS
+
+NS = NUM_SCORE_CHANNELS   # score channels: background + the classes (scenes.layout)
+RAW = RAW_DIMS            # raw channels copied through; the scores start at out[:, RAW]
 CHUNK = 512        # points per work item
 BIG = np.float32(3.0e38)
 
@@ -181,7 +184,7 @@ def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, 
     obits[:m] = 0
     for il in range(m):
         i = np.uint64(i0 + il)
-        for c in range(5):
+        for c in range(RAW):
             out[i, np.uint64(c)] = points[i, np.uint64(c)]
     _load_chunk(points, i0, m, xs, ys, zs)
     _chunk_box(xs, ys, zs, m, box)
@@ -221,13 +224,13 @@ def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, 
                     for c in range(NS):
                         val = to_f32(m16[np.uint64(base + c * sc)])
                         neg |= val < zero
-                        out[r, np.uint64(5 + c)] = val
+                        out[r, np.uint64(RAW + c)] = val
                         s += val
                 else:
                     for c in range(NS):
                         val = m32[np.uint64(base + c * sc)]
                         neg |= val < zero
-                        out[r, np.uint64(5 + c)] = val
+                        out[r, np.uint64(RAW + c)] = val
                         s += val
             else:
                 r = np.uint64(il * nv + k - 1)
@@ -263,18 +266,18 @@ def _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, acc, order,
         k = cnt[il]
         if k == 0:
             for c in range(NS):
-                out[i, np.uint64(5 + c)] = zero
+                out[i, np.uint64(RAW + c)] = zero
             continue
         inv = one / rsum[il, 0]
         if k == 1:                  # the common case: one camera, its row renormalised in place
             for c in range(NS):
-                out[i, np.uint64(5 + c)] = out[i, np.uint64(5 + c)] * inv
+                out[i, np.uint64(RAW + c)] = out[i, np.uint64(RAW + c)] * inv
             continue
         # several cameras: gather all k normalised rows in the scratch (the first camera's last; the
         # policies depend on the set of rows only, not on their order)
         r0 = il * nv
         for c in range(NS):
-            rows[r0 + k - 1, c] = out[i, 5 + c] * inv
+            rows[r0 + k - 1, c] = out[i, RAW + c] * inv
         for j in range(1, k):
             inv = one / rsum[il, j]
             for c in range(NS):
@@ -285,7 +288,7 @@ def _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, acc, order,
                 if _better(rows, j, best):
                     best = j
             for c in range(NS):
-                out[i, 5 + c] = rows[best, c]
+                out[i, RAW + c] = rows[best, c]
         elif policy == POLICY_MEAN:
             for j in range(k):                     # insertion sort by rank: order-independent sum
                 order[j] = r0 + j
@@ -300,7 +303,7 @@ def _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, acc, order,
                     acc[c] += rows[order[j], c]
             kf = np.float32(k)
             for c in range(NS):
-                out[i, 5 + c] = acc[c] / kf
+                out[i, RAW + c] = acc[c] / kf
         else:                                      # elementwise max, renormalised
             s = zero
             for c in range(NS):
@@ -311,14 +314,14 @@ def _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, acc, order,
                 s += mx
             inv = one / s
             for c in range(NS):
-                out[i, 5 + c] = acc[c] * inv
+                out[i, RAW + c] = acc[c] * inv
 
 
 @nb.njit(parallel=True, cache=True, error_model="numpy")
 def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half, min_depth,
                  policy, use_occ, zbuf, zoff, zgw, ccol, crow, coff, roff, rel_tol, abs_tol, nthreads, out, seen, occluded,
                  bad):
-    """Paint ``points`` [N, 5] into ``out`` [N, 16] (see ``painting.paint.paint``).
+    """Paint ``points`` [N, RAW] into ``out`` [N, RAW + NS] (see ``painting.paint.paint``).
 
     mats [V, 12] the top three rows of each lidar2img; planes [V, 5, 4] float64 frustum half-spaces (chunks
     wholly outside one are skipped for that camera: most chunk/camera pairs); bounds [V, 2] image (W, H);

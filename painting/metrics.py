@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from scenes.classes import SCORE_CHANNELS
+from scenes.layout import SCORE_CHANNELS, SCORES_START
 from scenes.geometry import points_in_boxes
 from scenes.structures import Boxes3D
 
@@ -28,7 +28,7 @@ def painting_accuracy(painted: np.ndarray, gt: np.ndarray) -> dict[str, float]:
     fg_precision: seen points painted a class that are that class's; bg_bleed: seen background points
     painted some class; per-class recall as ``recall/<class>``.
     """
-    scores = painted[:, 5:]
+    scores = painted[:, SCORES_START:]
     seen = scores.sum(axis=1) > 0
     pred = np.where(seen, scores.argmax(axis=1), -1)
     fg = gt > 0
@@ -48,7 +48,7 @@ def painting_accuracy(painted: np.ndarray, gt: np.ndarray) -> dict[str, float]:
 
 def per_box_accuracy(painted: np.ndarray, inside: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per box: (fraction of its seen points whose argmax is its class (nan if none seen), seen count)."""
-    scores = painted[:, 5:]
+    scores = painted[:, SCORES_START:]
     seen = scores.sum(axis=1) > 0
     pred = scores.argmax(axis=1)
     frac = np.full(inside.shape[1], np.nan)

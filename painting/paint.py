@@ -1,6 +1,6 @@
 """The paint op: every LiDAR point gets the class scores of the pixel it lands on, in every camera.
 
-Output (docs/CONVENTIONS.md, "Points"): float32 [N, 5 + 11] = the 5 raw channels, then [background, car, ..., barrier].
+Output (docs/CONVENTIONS.md, "Points"): float32 [N, PAINTED_DIMS] (scenes.layout) = the raw channels, then [background, car, ..., barrier].
 A point is *seen* by a camera when its camera depth exceeds ``min_depth`` (no point behind or at a camera is
 ever painted), its pixel floor(uv + 0.5) lies inside the image, its map pixel's scores are valid, and (with
 the occlusion filter on) the camera's dilated z-buffer has no much nearer surface at that pixel. Each seen
@@ -27,16 +27,15 @@ import numpy as np
 from painting import kernels
 from painting.config import POLICIES, DEFAULT_POLICY, OcclusionConfig, PaintConfig
 from painting.views import CameraView
-from scenes.classes import NUM_SCORE_CHANNELS
+from scenes.layout import PAINTED_DIMS, RAW_DIMS
 from scenes.errors import DataError
 
-PAINTED_DIMS = 5 + NUM_SCORE_CHANNELS
 MAX_CAMERAS = 32   # the seen_by bit masks are uint32
 
 
 @dataclass(frozen=True, eq=False)
 class PaintResult:
-    """painted [N, 16] float32; seen_by / occluded_by [N] uint32: bit v set when ``views[v]`` painted the
+    """painted [N, PAINTED_DIMS] float32; seen_by / occluded_by [N] uint32: bit v set when ``views[v]`` painted the
     point / refused it as occluded; cameras: the view names in bit order."""
 
     painted: np.ndarray
@@ -72,11 +71,11 @@ def frustum_planes(p34: np.ndarray, width: int, height: int, min_depth: float) -
 
 
 def _check_points(points: np.ndarray) -> np.ndarray:
-    if not isinstance(points, np.ndarray) or points.ndim != 2 or points.shape[1] < 5:
-        raise DataError(None, "points", f"expected [N, 5] points, got {getattr(points, 'shape', type(points))}")
-    # No copy for the reader's float32 [N, 5]; no finiteness scan either: the kernels never paint a
+    if not isinstance(points, np.ndarray) or points.ndim != 2 or points.shape[1] < RAW_DIMS:
+        raise DataError(None, "points", f"expected [N, {RAW_DIMS}] points, got {getattr(points, 'shape', type(points))}")
+    # No copy for the reader's float32 [N, RAW_DIMS]; no finiteness scan either: the kernels never paint a
     # point with a NaN/inf coordinate (its depth or pixel test fails), so it simply stays unseen.
-    return np.ascontiguousarray(points[:, :5], dtype=np.float32)
+    return np.ascontiguousarray(points[:, :RAW_DIMS], dtype=np.float32)
 
 
 @dataclass(frozen=True, eq=False)
@@ -209,8 +208,8 @@ def paint_detailed(points: np.ndarray, views: Sequence[CameraView], policy: str 
 def paint(points: np.ndarray, views: Sequence[CameraView], policy: str = DEFAULT_POLICY,
           occlusion: OcclusionConfig | bool | None = None, min_depth: float = 1.0,
           out: np.ndarray | None = None) -> np.ndarray:
-    """Painted points float32 [N, 16] (module docstring). ``occlusion``: an ``OcclusionConfig``, True for
-    the default filter, or None/False for none. ``out``: an optional float32 [N, 16] buffer to fill (a
+    """Painted points float32 [N, PAINTED_DIMS] (module docstring). ``occlusion``: an ``OcclusionConfig``, True for
+    the default filter, or None/False for none. ``out``: an optional float32 [N, PAINTED_DIMS] buffer to fill (a
     reused buffer saves the page faults of a fresh 22 MB array on a 10-sweep cloud)."""
     return paint_detailed(points, views, policy, occlusion, min_depth, out).painted
 

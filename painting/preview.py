@@ -10,7 +10,7 @@ from typing import Mapping
 
 import numpy as np
 
-from scenes.classes import SCORE_CHANNELS
+from scenes.layout import SCORE_CHANNELS
 from scenes.geometry import project_points
 from scenes.structures import Sample
 

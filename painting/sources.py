@@ -22,7 +22,7 @@ from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-from scenes.classes import NUM_SCORE_CHANNELS, SCORE_CHANNELS
+from scenes.layout import NUM_SCORE_CHANNELS, SCORE_CHANNELS
 from scenes.errors import DataError
 from scenes.fileio import atomic_write_bytes, atomic_write_json, read_json
 from scenes.masks import MaskIndex, masks_path

@@ -2,7 +2,7 @@
 
 Layout of a store ``ROOT``:
 - ``ROOT/samples/<sample token>.npy``: a structured .npy of N records ``{xyz: 3 x float32, intensity:
-  float32, time_lag: float32, scores: 11 x float16}`` (42 bytes per point). The 5 raw channels are the
+  float32, time_lag: float32, scores: NUM_SCORE_CHANNELS x float16}`` (42 bytes per point; scenes.layout). The raw channels are the
   reader's float32 values bit for bit (same nsweeps and min_distance); the scores are rounded to float16
   and renormalised in float32 on load, so a seen point's scores sum to 1 within float32 precision and an
   unseen one stays all zeros. ``np.save`` of a structured array writes no timestamp: the same input
@@ -32,7 +32,7 @@ from typing import Any, Iterable, Iterator, Mapping
 import numpy as np
 
 from painting.config import config_hash
-from scenes.classes import NUM_SCORE_CHANNELS, SCORE_CHANNELS
+from scenes.layout import NUM_SCORE_CHANNELS, PAINTED_DIMS, PAINTED_FIELDS, SCORES_START
 from scenes.errors import DataError, UnknownTokenError
 from scenes.fileio import atomic_write_bytes, read_json
 
@@ -44,27 +44,27 @@ JOURNAL_DIR = "journal"
 LOCK_FILE = ".lock"
 POINT_DTYPE = np.dtype([("xyz", "<f4", (3,)), ("intensity", "<f4"), ("time_lag", "<f4"),
                         ("scores", "<f2", (NUM_SCORE_CHANNELS,))])
-CHANNELS = ("x", "y", "z", "intensity", "time_lag") + SCORE_CHANNELS
+CHANNELS = PAINTED_FIELDS   # the manifest's "channels" (scenes.layout)
 
 
 # ------------------------------------------------------------------------------------------ sample files
 
 def encode_painted(painted: np.ndarray) -> bytes:
-    """float32 [N, 16] painted points -> the bytes of a sample file."""
-    if painted.ndim != 2 or painted.shape[1] != 5 + NUM_SCORE_CHANNELS:
-        raise DataError(None, "painted", f"expected [N, {5 + NUM_SCORE_CHANNELS}], got {painted.shape}")
+    """float32 [N, PAINTED_DIMS] painted points -> the bytes of a sample file."""
+    if painted.ndim != 2 or painted.shape[1] != PAINTED_DIMS:
+        raise DataError(None, "painted", f"expected [N, {PAINTED_DIMS}], got {painted.shape}")
     rec = np.empty(len(painted), POINT_DTYPE)
     rec["xyz"] = painted[:, :3]
     rec["intensity"] = painted[:, 3]
     rec["time_lag"] = painted[:, 4]
-    rec["scores"] = painted[:, 5:]
+    rec["scores"] = painted[:, SCORES_START:]
     buf = io.BytesIO()
     np.save(buf, rec, allow_pickle=False)
     return buf.getvalue()
 
 
 def decode_painted(path: str | Path) -> np.ndarray:
-    """A sample file -> float32 [N, 16], scores renormalised (module docstring)."""
+    """A sample file -> float32 [N, PAINTED_DIMS], scores renormalised (module docstring)."""
     path = Path(path)
     try:
         rec = np.load(path, allow_pickle=False)
@@ -72,11 +72,11 @@ def decode_painted(path: str | Path) -> np.ndarray:
         raise DataError(path, "painted points", f"cannot read: {e}") from e
     if rec.dtype != POINT_DTYPE or rec.ndim != 1:
         raise DataError(path, "painted points", f"expected a 1-D {POINT_DTYPE} array, got {rec.dtype} {rec.shape}")
-    out = np.empty((len(rec), 5 + NUM_SCORE_CHANNELS), np.float32)
+    out = np.empty((len(rec), PAINTED_DIMS), np.float32)
     out[:, :3] = rec["xyz"]
     out[:, 3] = rec["intensity"]
     out[:, 4] = rec["time_lag"]
-    scores = out[:, 5:]
+    scores = out[:, SCORES_START:]
     scores[:] = rec["scores"]
     total = scores.sum(axis=1)
     seen = total > 0
@@ -210,6 +210,14 @@ class PaintedStore:
         self._samples = merged_samples(self.root, self.manifest)
 
     @property
+    def channels(self) -> int:
+        """Channels per point, from the manifest's ``channels`` (which must name the scenes.layout fields)."""
+        fields = self.manifest.get("channels", [])
+        if tuple(fields) != PAINTED_FIELDS:
+            raise DataError(self.root / MANIFEST, "channels", f"expected {list(PAINTED_FIELDS)}, got {fields}")
+        return len(fields)
+
+    @property
     def tokens(self) -> list[str]:
         """Finished sample tokens, in split order."""
         return list(self._samples)
@@ -247,7 +255,7 @@ class PaintedStore:
         return r
 
     def load(self, token: str, verify: bool = False) -> np.ndarray:
-        """float32 [N, 16] painted points of a sample. ``verify`` checks the file's sha256 first."""
+        """float32 [N, PAINTED_DIMS] painted points of a sample. ``verify`` checks the file's sha256 first."""
         r = self._record(token)
         path = self.root / r["file"]
         if verify:

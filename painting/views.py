@@ -19,7 +19,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from scenes.classes import NUM_SCORE_CHANNELS
+from scenes.layout import NUM_SCORE_CHANNELS
 from scenes.errors import DataError
 from scenes.structures import Sample, check_matrix
 

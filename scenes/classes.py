@@ -8,10 +8,7 @@ DETECTION_CLASSES: tuple[str, ...] = (
 )
 NUM_CLASSES = len(DETECTION_CLASSES)
 CLASS_TO_ID: dict[str, int] = {name: i for i, name in enumerate(DETECTION_CLASSES)}
-
-# Painted score channels: background first, then the classes (docs/CONVENTIONS.md).
-SCORE_CHANNELS: tuple[str, ...] = ("background",) + DETECTION_CLASSES
-NUM_SCORE_CHANNELS = len(SCORE_CHANNELS)
+# The score-map channels (background first, then these classes) are defined in scenes.layout.
 
 # nuScenes category -> detection class, exactly the devkit's `category_to_detection_name`. Categories not
 # listed (animals, personal mobility, strollers, wheelchairs, debris, bicycle racks, ...) have no class.

@@ -12,8 +12,9 @@ from typing import Any, Callable, Iterable, Iterator
 import numpy as np
 
 from scenes.errors import DataError
+from scenes.layout import FILE_DIMS, FILE_FIELDS
 
-POINT_DIMS = 5  # nuScenes .pcd.bin: float32 x, y, z, intensity, ring index
+POINT_DIMS = FILE_DIMS  # nuScenes .pcd.bin: float32 x, y, z, intensity, ring index (scenes.layout)
 MAX_RING = 127  # the ring column holds integers 0..MAX_RING (nuScenes: 0..31; headroom for denser sensors)
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -108,7 +109,7 @@ def load_points(path: str | os.PathLike, dims: int = POINT_DIMS, allow_empty: bo
     bad = ~np.isfinite(pts)
     if bad.any():
         rows, cols = np.nonzero(bad)
-        names = ["x", "y", "z", "intensity", "ring"] + [f"c{i}" for i in range(5, dims)]
+        names = list(FILE_FIELDS) + [f"c{i}" for i in range(FILE_DIMS, dims)]
         raise DataError(path, f"points[:, {names[cols[0]]}]",
                         f"{len(np.unique(rows))} points hold NaN or inf (first at row {rows[0]})")
     if dims == POINT_DIMS:

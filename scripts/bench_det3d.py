@@ -29,7 +29,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from det3d.config import load_detector_config  # noqa: E402
-from det3d.dataset import DetectionDataset, EpochBatchSampler, training_boxes  # noqa: E402
+from det3d.dataset import DetectionDataset, EpochBatchSampler, input_config, training_boxes  # noqa: E402
 from det3d.gt_sampling import build_database  # noqa: E402
 from det3d.model import CenterPoint  # noqa: E402
 from det3d.pipeline import DataSpec, cpu_threads, open_painted, open_reader  # noqa: E402
@@ -117,6 +117,7 @@ def main(argv=None) -> int:
     spec = DataSpec(args.data, args.version, args.split, args.painted)
     reader = open_reader(spec, cfg)
     painted = open_painted(spec, reader, cfg)
+    cfg = input_config(cfg, painted)
     n = max(args.samples, cfg.train.batch_size)       # small splits are cycled through
     plain = DetectionDataset(reader, cfg, train=False, painted=painted)
     t0 = time.perf_counter()
@@ -136,7 +137,7 @@ def main(argv=None) -> int:
                          for p in clouds], 3)[0] / len(clouds)
 
     model, step_wall, step_cpu = train_step_time(cfg, examples, args.steps)
-    ref_cfg = load_detector_config(args.config, args.set + REFERENCE_OVERRIDES)
+    ref_cfg = input_config(load_detector_config(args.config, args.set + REFERENCE_OVERRIDES), painted)
     _, ref_wall, ref_cpu = train_step_time(ref_cfg, examples, max(3, args.steps // 3))
 
     # the real loader: 1 worker prepares batches while the main process trains

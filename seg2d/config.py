@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from scenes.classes import NUM_CLASSES
 from scenes.config import ConfigError, require
 
 from .train_config import DataConfig, TrainConfig
@@ -308,7 +309,7 @@ class ComputeConfig:
 @dataclass(frozen=True)
 class Seg2DConfig:
     variant: str = "lwsis"
-    num_classes: int = 10
+    num_classes: int = NUM_CLASSES   # scenes.classes; kept as a key so existing YAMLs and checkpoints load
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     fpn: FPNConfig = field(default_factory=FPNConfig)
     fcos: FCOSConfig = field(default_factory=FCOSConfig)
@@ -325,7 +326,8 @@ class Seg2DConfig:
     def __post_init__(self) -> None:
         _require(self.variant in ALL_VARIANTS, "variant",
                  f"must be one of {', '.join(ALL_VARIANTS)}; got {self.variant!r}")
-        _positive(self.num_classes, "num_classes")
+        _require(self.num_classes == NUM_CLASSES, "num_classes",
+                 f"must be {NUM_CLASSES}, the detection classes of scenes.classes; got {self.num_classes}")
         n_levels = len(self.fpn.strides)
         _require(len(self.fcos.sizes_of_interest) == n_levels - 1, "fcos.sizes_of_interest",
                  f"needs {n_levels - 1} values for P3..P{self.fpn.top_level}, got {len(self.fcos.sizes_of_interest)}")

@@ -3,8 +3,8 @@
 ``painting`` must not import torch, so this module and the ``seg2d`` package ``__init__`` import only
 numpy and ``scenes`` (numpy only). The torch implementation is :class:`seg2d.inference.SegmenterScoreSource`.
 
-A score map is (1 + 10) x H x W float32, channel 0 background then the nuScenes detection classes in
-CONVENTIONS order, summing to 1 at every pixel, at the resolution of the image it was computed from.
+A score map is NUM_SCORE_CHANNELS x H x W float32 (scenes.layout), channel 0 background then the nuScenes
+detection classes in CONVENTIONS order, summing to 1 at every pixel, at the resolution of the image it was computed from.
 """
 from __future__ import annotations
 
@@ -12,13 +12,12 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
-from scenes.classes import DETECTION_CLASSES
+from scenes.classes import DETECTION_CLASSES, NUM_CLASSES
+from scenes.layout import NUM_SCORE_CHANNELS
 
 __all__ = ["CLASS_NAMES", "NUM_CLASSES", "NUM_SCORE_CHANNELS", "ScoreMapSource", "check_score_maps"]
 
-CLASS_NAMES = DETECTION_CLASSES  # CONVENTIONS order; one source of truth in scenes
-NUM_CLASSES = len(CLASS_NAMES)
-NUM_SCORE_CHANNELS = 1 + NUM_CLASSES
+CLASS_NAMES = DETECTION_CLASSES  # CONVENTIONS order; defined in scenes.classes, the layout in scenes.layout
 
 
 @runtime_checkable
@@ -26,7 +25,7 @@ class ScoreMapSource(Protocol):
     """Anything that turns camera images into per-pixel class score maps."""
 
     def score_maps(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
-        """images: H x W x 3 uint8 RGB (sizes may differ) -> one (11, H, W) float32 map per image."""
+        """images: H x W x 3 uint8 RGB (sizes may differ) -> one (NUM_SCORE_CHANNELS, H, W) float32 map per image."""
         ...
 
 

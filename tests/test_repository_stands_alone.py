@@ -57,7 +57,8 @@ def test_every_cited_document_exists():
 
 
 def test_conventions_page_matches_the_code():
-    from scenes.classes import DETECTION_CLASSES, SCORE_CHANNELS
+    from scenes.classes import DETECTION_CLASSES
+    from scenes.layout import SCORE_CHANNELS
     from scenes.fileio import MAX_RING, POINT_DIMS
     from scenes.schema import CAMERAS
     text = " ".join((REPO / "docs" / "CONVENTIONS.md").read_text().split())

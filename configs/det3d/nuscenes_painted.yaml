@@ -1,5 +1,6 @@
 # CenterPoint VoxelNet on real nuScenes, the paper's settings (CenterPoint's nuScenes VoxelNet config; det3d/README.md), painted points.
-# nuscenes_raw.yaml differs only in points.channels (5). Needs --painted DIR (a painting store).
+# Older copy of nuscenes_raw.yaml (which now serves both rows): differs only in name and in stating points.channels,
+# which must match the --painted DIR store's manifest. Kept because configs name it.
 # A GPU is expected: python scripts/train_det3d.py --config configs/det3d/nuscenes_raw.yaml --device cuda ...
 name: nuscenes_painted
 points:

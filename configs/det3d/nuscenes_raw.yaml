@@ -1,9 +1,9 @@
-# CenterPoint VoxelNet on real nuScenes, the paper's settings (CenterPoint's nuScenes VoxelNet config; det3d/README.md), raw points.
-# nuscenes_painted.yaml differs only in points.channels (16: the 5 raw channels + 11 painted scores).
+# CenterPoint VoxelNet on real nuScenes, the paper's settings (CenterPoint's nuScenes VoxelNet config; det3d/README.md),
+# raw and painted rows alike: points.channels comes from the input (raw, or --painted DIR's manifest).
+# nuscenes_painted.yaml is the older painted copy (explicit points.channels), kept for the configs that name it.
 # A GPU is expected: python scripts/train_det3d.py --config configs/det3d/nuscenes_raw.yaml --device cuda ...
 name: nuscenes_raw
 points:
-  channels: 5            # x, y, z, intensity, time_lag
   nsweeps: 10
 voxel:
   point_range: [-54.0, -54.0, -5.0, 54.0, 54.0, 3.0]

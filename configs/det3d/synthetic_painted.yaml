@@ -1,4 +1,5 @@
-# The benchmark-world detector (painted points, --painted DIR). synthetic_raw.yaml differs only in points.channels.
+# Older painted copy of synthetic_raw.yaml (which now serves raw and painted rows): it differs only in name and
+# in stating points.channels, which must match the --painted store's manifest. Kept because configs name it.
 # Sized for CPU: one benchmark-world run (~450 train keyframes, 10 sweeps) must fit in 12 min on 2 cores
 # (docs/BENCHMARKS.md, det3d section): pillar-ish 0.25 m voxels in +-50 m, a light sparse stack to
 # stride 4 (1 m BEV cells), a light neck (32/64 channels) and a 1x1 fused head conv.

@@ -1,10 +1,11 @@
-# The benchmark-world detector (raw points). synthetic_painted.yaml differs only in points.channels.
+# The benchmark-world detector, for the raw and the painted rows alike: points.channels comes from the input
+# (the raw layout, or with --painted DIR the painted store's manifest; det3d.dataset.input_config).
+# synthetic_painted.yaml is the older painted copy (explicit points.channels), kept for the configs that name it.
 # Sized for CPU: one benchmark-world run (~450 train keyframes, 10 sweeps) must fit in 12 min on 2 cores
 # (docs/BENCHMARKS.md, det3d section): pillar-ish 0.25 m voxels in +-50 m, a light sparse stack to
 # stride 4 (1 m BEV cells), a light neck (32/64 channels) and a 1x1 fused head conv.
 name: synthetic_raw
 points:
-  channels: 5            # x, y, z, intensity, time_lag
   nsweeps: 10
 voxel:
   point_range: [-50.0, -50.0, -5.0, 50.0, 50.0, 3.0]

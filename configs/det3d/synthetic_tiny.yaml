@@ -2,7 +2,6 @@
 # 3 train keyframes and evaluated on the same keyframes. It proves the whole chain can learn.
 name: synthetic_tiny
 points:
-  channels: 5
   nsweeps: 10
 voxel:
   point_range: [-50.0, -50.0, -5.0, 50.0, 50.0, 3.0]

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from scenes.classes import NUM_CLASSES
+from scenes.layout import NUM_SCORE_CHANNELS, PAINTED_DIMS
 from scenes.fileio import save_points
 from scenes.geometry import points_in_boxes, rotz
 from scenes.reader import NuScenesReader
@@ -64,8 +64,10 @@ def write_box_world(root: Path, version: str = "v1.0-fixture", seed: int = 0, sc
 
 
 class InTestPaintedStore:
-    """``load(token) -> float32 [N, 16]``: the reader's points plus one-hot scores of the box each point
+    """``load(token) -> float32 [N, PAINTED_DIMS]``: the reader's points plus one-hot scores of the box each point
     lies in (background outside boxes). Stands in for painting.store.PaintedStore in tests."""
+
+    channels = PAINTED_DIMS
 
     def __init__(self, reader: NuScenesReader):
         self.reader = reader
@@ -76,7 +78,7 @@ class InTestPaintedStore:
 
 
 def paint_by_boxes(points: np.ndarray, boxes: Boxes3D) -> np.ndarray:
-    scores = np.zeros((len(points), 1 + NUM_CLASSES), np.float32)
+    scores = np.zeros((len(points), NUM_SCORE_CHANNELS), np.float32)
     if not len(boxes):
         scores[:, 0] = 1.0
         return np.concatenate([points, scores], axis=1).astype(np.float32)

@@ -8,11 +8,13 @@ import torch
 
 from det3d import spconv_compat
 from det3d.config import ConfigError, config_from_dict, config_to_dict, load_detector_config
+from det3d.dataset import input_config
 from det3d.model import CenterPoint
 from det3d.structures import DetExample, collate
 from det3d.targets import encode_targets
 from det3d.voxelize import voxelize
 from det3d_testlib import SMALL_CFG, box_cloud, paint_by_boxes
+from scenes.layout import PAINTED_DIMS, RAW_DIMS
 from scenes.structures import Boxes3D
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "det3d"
@@ -68,14 +70,18 @@ def test_separate_branch_head_matches_config():
 
 
 def test_shipped_configs_parse_and_raw_painted_differ_only_in_points():
+    """One YAML per world takes its channels from the input; the older painted copies differ only in stating
+    them, and resolve to the same config as the per-world YAML does on painted input."""
     for name in ("synthetic", "nuscenes"):
-        raw = config_to_dict(load_detector_config(CONFIGS / f"{name}_raw.yaml"))
+        world = load_detector_config(CONFIGS / f"{name}_raw.yaml")
+        assert world.points.channels is None
+        raw = config_to_dict(input_config(world, None))
         painted = config_to_dict(load_detector_config(CONFIGS / f"{name}_painted.yaml"))
-        assert raw["points"]["channels"] == 5 and painted["points"]["channels"] == 16
+        assert raw["points"]["channels"] == RAW_DIMS and painted["points"]["channels"] == PAINTED_DIMS
         diff = {k for k in raw if raw[k] != painted[k]}
         assert diff == {"name", "points"}, diff
         assert {k for k in raw["points"] if raw["points"][k] != painted["points"][k]} == {"channels"}
-    load_detector_config(CONFIGS / "synthetic_tiny.yaml")
+    assert load_detector_config(CONFIGS / "synthetic_tiny.yaml").points.channels is None
 
 
 def test_nuscenes_config_has_the_paper_settings():
@@ -88,7 +94,7 @@ def test_nuscenes_config_has_the_paper_settings():
     assert cfg.decode.score_threshold == 0.1 and cfg.decode.nms_iou_threshold == 0.2
     assert cfg.augment.scale == (0.9, 1.1) and cfg.augment.translation_std == 0.5
     assert cfg.train.lr_max == 1e-3 and cfg.train.epochs == 20 and cfg.train.grad_clip == 35
-    model = CenterPoint(cfg)                  # built, not run: 1440 x 1440 x 40 voxels -> 256 BEV channels
+    model = CenterPoint(input_config(cfg, None))   # built, not run: 1440 x 1440 x 40 voxels -> 256 BEV channels
     assert model.encoder.out_channels == 256
 
 
