@@ -10,7 +10,6 @@ from __future__ import annotations
 import json
 import os
 import platform
-import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,6 +33,7 @@ from det3d.train import fit, load_checkpoint, save_checkpoint
 from scenes.config import config_hash
 from scenes.errors import DataError
 from scenes.fileio import atomic_write_bytes, atomic_write_json
+from scenes.provenance import git_commit
 from scenes.reader import NuScenesReader
 
 
@@ -45,17 +45,6 @@ class DataSpec:
     version: str
     split: str
     painted: str | None = None
-
-
-def git_commit() -> str:
-    here = Path(__file__).resolve().parent
-    try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=here,
-                               capture_output=True, text=True, check=True).stdout.strip()
-        return sha + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
 
 
 def cpu_threads(num_workers: int, local_world_size: int = 1) -> int:
@@ -133,7 +122,7 @@ def train_detector(cfg: DetectorConfig, train: DataSpec, out: str | Path, device
                                                      int(os.environ.get("LOCAL_WORLD_SIZE", "1"))))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    commit = git_commit()
+    commit = git_commit().label
     reader = open_reader(train, cfg)
     painted = open_painted(train, reader, cfg)
     cfg = input_config(cfg, painted)       # points.channels from the input: config.yaml and model.pt record it
@@ -182,7 +171,7 @@ def evaluate_detector(model: CenterPoint, spec: DataSpec, out: str | Path, devic
 
 
 def write_run_info(out: str | Path, info: dict[str, Any]) -> None:
-    base = {"commit": git_commit(), "machine": platform.node(), "python": platform.python_version(),
+    base = {"commit": git_commit().label, "machine": platform.node(), "python": platform.python_version(),
             "torch": torch.__version__, "cpu_threads": torch.get_num_threads(), "numpy": np.__version__}
     atomic_write_json(Path(out) / "run.json", {**base, **info}, indent=2)
 
@@ -193,4 +182,4 @@ def summary_line(summary: dict[str, Any]) -> str:
 
 
 __all__ = ["DataSpec", "train_detector", "evaluate_detector", "load_model", "write_run_info", "summary_line",
-           "open_reader", "open_painted", "prepare_gt_database", "git_commit", "cpu_threads"]
+           "open_reader", "open_painted", "prepare_gt_database", "cpu_threads"]

@@ -1,9 +1,8 @@
-"""Provenance for reports: git commit, machine, library versions, and wall-clock timings."""
+"""Provenance for reports: machine, library versions and wall-clock timings (the commit: scenes.provenance)."""
 from __future__ import annotations
 
 import os
 import platform
-import subprocess
 import time
 from contextlib import contextmanager
 from datetime import datetime, timezone
@@ -11,18 +10,6 @@ from pathlib import Path
 from typing import Iterator
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
-
-
-def git_commit(root: Path = REPO_ROOT) -> dict:
-    """The checkout's commit and whether uncommitted changes were present (a dirty run says so)."""
-    def run(*args: str) -> str:
-        try:
-            return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True, timeout=10).stdout.strip()
-        except (OSError, subprocess.SubprocessError):
-            return ""
-    commit = run("rev-parse", "HEAD") or "unknown"
-    dirty = bool(run("status", "--porcelain", "--untracked-files=no"))
-    return {"commit": commit, "dirty": dirty}
 
 
 def machine() -> dict:

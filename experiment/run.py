@@ -9,7 +9,8 @@ import numpy as np
 
 from experiment import figures
 from experiment.config import ROW_TITLES, ExperimentConfig
-from experiment.provenance import git_commit, machine, now_iso
+from experiment.provenance import machine, now_iso
+from scenes.provenance import git_commit
 from experiment.recipe import Layout, Recipe, paint_source
 from experiment.report import collect, positive_classes, table3_markdown
 from experiment.stages import run_stage
@@ -57,7 +58,7 @@ def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float)
     layout = Layout(out)
     collected = collect(cfg, layout)
     figs = make_figures(cfg, layout, collected)
-    provenance = {"config": to_dict(cfg), "seeds": list(cfg.seeds), "git": git_commit(), "machine": machine(),
+    provenance = {"config": to_dict(cfg), "seeds": list(cfg.seeds), "git": git_commit().as_dict(), "machine": machine(),
                   "finished": now_iso(), "recipe_wall_s_this_run": round(wall_s, 1),
                   "stages": {name: {"wall_s": r["wall_s"], "finished": r["finished"], "attempts": r["attempts"],
                                     "git": r.get("git"), "git_at_finish": r.get("git_at_finish"),

@@ -20,7 +20,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from experiment.provenance import git_commit, now_iso
+from experiment.provenance import now_iso
+from scenes.provenance import git_commit
 from scenes.config import config_hash
 from scenes.fileio import atomic_write_json, read_json
 
@@ -79,13 +80,13 @@ def run_stage(stage: Stage, log: Callable[[str], None] = print) -> dict:
     log(f"[{'resume' if resume else 'run'}] {stage.name}")
     # The commit the stage runs at, read before it starts: its processes load the code as it is now, and a
     # report assembled later (or resumed across commits) can differ. A commit made meanwhile is noted too.
-    git = git_commit()
+    git = git_commit().as_dict()
     t0 = time.perf_counter()
     stage.run(stage.folder, resume)
     rec = {"key_hash": stage.key_hash, "key": stage.key, "wall_s": round(time.perf_counter() - t0, 1),
            "attempts": attempts, "resumed": resume, "finished": now_iso(), "git": git,
            "outputs": stage.outputs}
-    git_end = git_commit()
+    git_end = git_commit().as_dict()
     if git_end != git:
         rec["git_at_finish"] = git_end
     atomic_write_json(stage.folder / DONE, rec, indent=2)

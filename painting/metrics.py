@@ -28,22 +28,32 @@ def painting_accuracy(painted: np.ndarray, gt: np.ndarray) -> dict[str, float]:
     fg_precision: seen points painted a class that are that class's; bg_bleed: seen background points
     painted some class; per-class recall as ``recall/<class>``.
     """
-    scores = painted[:, SCORES_START:]
-    seen = scores.sum(axis=1) > 0
-    pred = np.where(seen, scores.argmax(axis=1), -1)
+    seen, pred = seen_and_argmax(painted)
     fg = gt > 0
-    out = {
-        "points": float(len(gt)), "seen": float(seen.mean()) if len(gt) else 0.0,
-        "fg_points": float(fg.sum()), "fg_seen": _ratio((fg & seen).sum(), fg.sum()),
-        "fg_recall": _ratio((fg & seen & (pred == gt)).sum(), (fg & seen).sum()),
-        "fg_precision": _ratio((seen & (pred > 0) & (pred == gt)).sum(), (seen & (pred > 0)).sum()),
-        "bg_bleed": _ratio((~fg & seen & (pred > 0)).sum(), (~fg & seen).sum()),
-    }
+    out = {"points": float(len(gt)), "seen": float(seen.mean()) if len(gt) else 0.0, "fg_points": float(fg.sum()),
+           **point_agreement(gt, pred, seen)}
     for k in range(1, len(SCORE_CHANNELS)):
         m = seen & (gt == k)
         if m.any():
             out[f"recall/{SCORE_CHANNELS[k]}"] = _ratio((m & (pred == k)).sum(), m.sum())
     return out
+
+
+def seen_and_argmax(painted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """([N] seen by a camera, [N] argmax channel, -1 where unseen) of painted points."""
+    scores = painted[:, SCORES_START:]
+    seen = scores.sum(axis=1) > 0
+    return seen, np.where(seen, scores.argmax(axis=1), -1)
+
+
+def point_agreement(gt: np.ndarray, pred: np.ndarray, seen: np.ndarray) -> dict[str, float]:
+    """fg_seen, fg_recall, fg_precision and bg_bleed (:func:`painting_accuracy`) of per-point channels; nan
+    where a ratio has no points."""
+    fg = gt > 0
+    return {"fg_seen": _ratio((fg & seen).sum(), fg.sum()),
+            "fg_recall": _ratio((fg & seen & (pred == gt)).sum(), (fg & seen).sum()),
+            "fg_precision": _ratio((seen & (pred > 0) & (pred == gt)).sum(), (seen & (pred > 0)).sum()),
+            "bg_bleed": _ratio((~fg & seen & (pred > 0)).sum(), (~fg & seen).sum())}
 
 
 def per_box_accuracy(painted: np.ndarray, inside: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -17,7 +17,6 @@ import json
 import math
 import platform
 import statistics
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -31,6 +30,7 @@ from det3d.eval.evaluate import evaluate
 from det3d.eval.filtering import filter_boxes
 from det3d.eval.matching import accumulate
 from det3d.eval.metrics import compute_metrics
+from scenes.provenance import git_commit
 
 # Rough nuScenes class frequencies and box sizes [w, l, h].
 CLASS_P = np.array([0.43, 0.08, 0.015, 0.02, 0.012, 0.19, 0.012, 0.011, 0.09, 0.13])
@@ -171,7 +171,7 @@ def main(argv=None) -> None:
     print(f"mAP {ours_summary['mean_ap']:.6f} (devkit {dk_summary['mean_ap']:.6f}), "
           f"NDS {ours_summary['nd_score']:.6f} (devkit {dk_summary['nd_score']:.6f})")
     print(f"equal to 1e-9: {diff <= 1e-9} (max |diff| {diff:.3g})")
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    commit = git_commit().label
     print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
           f"numpy {np.__version__}, commit {commit}, seed {args.seed}")
     if diff > 1e-9:

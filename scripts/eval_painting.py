@@ -24,27 +24,31 @@ import numpy as np  # noqa: E402
 
 from painting.config import POLICIES, ConfigError, load_paint_config  # noqa: E402
 from painting.job import DatasetSpec  # noqa: E402
-from painting.metrics import moving_mask, sweep_gt_channels  # noqa: E402
+from painting.metrics import moving_mask, point_agreement, seen_and_argmax, sweep_gt_channels  # noqa: E402
 from painting.paint import paint_with_config  # noqa: E402
 from painting.sources import DirectorySource, OracleSource  # noqa: E402
 from painting.views import views_from_sample  # noqa: E402
 from scenes.errors import DataError  # noqa: E402
+from scenes.fileio import atomic_write_json  # noqa: E402
+from scenes.layout import RAW_FIELDS  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 LAG_BINS = (0.0, 0.001, 0.15, 0.3, 0.5)   # keyframe, then sweeps by time lag (s)
 
 
-def _score(gt, pred, seen, multi):
-    fg = gt > 0
+def _rounded(x: float) -> float | None:
+    return None if np.isnan(x) else round(x, 4)
 
-    def r(a, b):
-        return round(float(a.sum()) / float(b.sum()), 4) if b.sum() else None
-    return {"points": int(len(gt)), "fg_points": int(fg.sum()), "fg_seen": r(fg & seen, fg),
-            "fg_recall": r(fg & seen & (pred == gt), fg & seen),
-            "fg_precision": r(seen & (pred > 0) & (pred == gt), seen & (pred > 0)),
-            "bg_bleed": r(~fg & seen & (pred > 0), ~fg & seen),
-            "overlap_points": int(multi.sum()), "overlap_fg_recall": r(fg & multi & (pred == gt), fg & multi),
-            "overlap_bg_bleed": r(~fg & multi & (pred > 0), ~fg & multi)}
+
+def _score(gt, pred, seen, multi):
+    """painting.metrics.point_agreement over all points and over those two or more cameras painted."""
+    fg = gt > 0
+    allp = point_agreement(gt, pred, seen)
+    over = point_agreement(gt[multi], pred[multi], seen[multi])
+    return {"points": int(len(gt)), "fg_points": int(fg.sum()),
+            **{k: _rounded(allp[k]) for k in ("fg_seen", "fg_recall", "fg_precision", "bg_bleed")},
+            "overlap_points": int(multi.sum()), "overlap_fg_recall": _rounded(over["fg_recall"]),
+            "overlap_bg_bleed": _rounded(over["bg_bleed"])}
 
 
 def main(argv=None) -> int:
@@ -78,16 +82,15 @@ def main(argv=None) -> int:
             moving = moving_mask(sample.points, sample.boxes)
             for k, cfg in enumerate(variants):
                 res = paint_with_config(sample.points, views, cfg)
-                scores = res.painted[:, 5:]
-                seen = scores.sum(axis=1) > 0
+                seen, pred = seen_and_argmax(res.painted)
                 nseen = np.array([bin(b).count("1") for b in range(1 << len(views))])[res.seen_by] \
                     if len(views) <= 12 else np.zeros(len(gt), int)
                 a = acc[k]
                 a["gt"].append(gt)
-                a["pred"].append(np.where(seen, scores.argmax(axis=1), -1))
+                a["pred"].append(pred)
                 a["seen"].append(seen)
                 a["multi"].append(nseen >= 2)
-                a["lag"].append(sample.points[:, 4])
+                a["lag"].append(sample.points[:, RAW_FIELDS.index("time_lag")])
                 a["moving"].append(moving)
         rows = []
         for k, cfg in enumerate(variants):
@@ -113,9 +116,9 @@ def main(argv=None) -> int:
             print(f"| {r['policy']} | {'on' if r['occlusion'] else 'off'} | {kf['fg_seen']} | {kf['fg_recall']} | "
                   f"{kf['fg_precision']} | {kf['bg_bleed']} | {kf['overlap_fg_recall']} | {kf['overlap_bg_bleed']} |")
         if args.out:
-            Path(args.out).write_text(json.dumps({"data": args.data, "version": args.version, "split": args.split,
-                                                  "nsweeps": args.nsweeps, "source": source.describe(),
-                                                  "base_config": base.to_dict(), "results": rows}, indent=1))
+            atomic_write_json(args.out, {"data": args.data, "version": args.version, "split": args.split,
+                                         "nsweeps": args.nsweeps, "source": source.describe(),
+                                         "base_config": base.to_dict(), "results": rows}, indent=1)
     except (DataError, ConfigError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -6,41 +6,20 @@ all ``--resume`` needs (every random draw is a function of seed and iteration: :
 """
 from __future__ import annotations
 
-import subprocess
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from scenes.fileio import atomic_path, read_checkpoint
+from scenes.provenance import git_commit
 
 from .config import Seg2DConfig
 from .config_io import config_from_dict, config_to_dict
 from .model import LWSISModel, build_model
 from .precision import resolve_dtype
 
-__all__ = ["git_commit", "git_dirty", "load_checkpoint", "load_payload", "save_checkpoint"]
-
-
-def git_commit(cwd: str | Path | None = None) -> str:
-    """HEAD of the repository containing this package, or "unknown" outside a git checkout."""
-    try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd or Path(__file__).resolve().parent,
-                             capture_output=True, text=True, timeout=10, check=True)
-        return out.stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-
-
-def git_dirty(cwd: str | Path | None = None) -> bool | None:
-    """Whether tracked files differ from HEAD (a run from a dirty checkout says so), None outside git."""
-    try:
-        out = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
-                             cwd=cwd or Path(__file__).resolve().parent, capture_output=True, text=True, timeout=10,
-                             check=True)
-        return bool(out.stdout.strip())
-    except (OSError, subprocess.SubprocessError):
-        return None
+__all__ = ["load_checkpoint", "load_payload", "save_checkpoint"]
 
 
 def save_checkpoint(
@@ -52,8 +31,9 @@ def save_checkpoint(
     iteration: int | None = None,
 ) -> None:
     """Write atomically (temporary file, then rename) so a crash never leaves a torn checkpoint."""
+    commit = git_commit()
     payload: dict[str, Any] = {"state_dict": model.state_dict(), "config": config_to_dict(cfg),
-                               "git_commit": git_commit(), "git_dirty": git_dirty(), "extra": dict(extra or {})}
+                               "git_commit": commit.sha, "git_dirty": commit.dirty, "extra": dict(extra or {})}
     if optimizer is not None:
         payload["optimizer"] = optimizer.state_dict()
     if iteration is not None:

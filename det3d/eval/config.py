@@ -16,10 +16,7 @@ from typing import Any, Mapping
 import yaml
 
 from det3d.eval.constants import DETECTION_NAMES
-
-
-class ConfigError(ValueError):
-    """A config value is missing, unknown or out of range; the message names the key."""
+from scenes.config import ConfigError
 
 
 def _cvpr_2019_ranges() -> dict[str, int]:
@@ -54,45 +51,45 @@ class DetectionEvalConfig:
     def __post_init__(self) -> None:
         cr = self.class_range
         if not isinstance(cr, Mapping):
-            raise ConfigError(f"class_range: expected a mapping class name -> metres, got {type(cr).__name__}")
+            raise ConfigError("class_range", f"expected a mapping class name -> metres, got {type(cr).__name__}")
         if set(cr) != set(DETECTION_NAMES):
             missing = sorted(set(DETECTION_NAMES) - set(cr))
             extra = sorted(set(cr) - set(DETECTION_NAMES))
-            raise ConfigError(f"class_range: must name exactly the 10 detection classes "
+            raise ConfigError("class_range", f"must name exactly the 10 detection classes "
                               f"(missing {missing}, unknown {extra})")
         for name, r in cr.items():
             if not _is_real(r) or r <= 0:
-                raise ConfigError(f"class_range.{name}: must be a positive finite number, got {r!r}")
+                raise ConfigError(f"class_range.{name}", f"must be a positive finite number, got {r!r}")
         # Immutable view; the dict is copied so the caller cannot mutate it behind our back.
         object.__setattr__(self, "class_range", MappingProxyType(dict(cr)))
 
         if self.dist_fcn != "center_distance":
-            raise ConfigError(f"dist_fcn: only 'center_distance' is defined, got {self.dist_fcn!r}")
+            raise ConfigError("dist_fcn", f"only 'center_distance' is defined, got {self.dist_fcn!r}")
 
         ths = self.dist_ths
         if isinstance(ths, (str, bytes)) or not hasattr(ths, "__iter__"):
-            raise ConfigError(f"dist_ths: expected a list of positive numbers, got {ths!r}")
+            raise ConfigError("dist_ths", f"expected a list of positive numbers, got {ths!r}")
         ths = tuple(ths)
         if len(ths) == 0 or not all(_is_real(t) and t > 0 for t in ths):
-            raise ConfigError(f"dist_ths: expected a non-empty list of positive finite numbers, got {list(ths)!r}")
+            raise ConfigError("dist_ths", f"expected a non-empty list of positive finite numbers, got {list(ths)!r}")
         if len(set(ths)) != len(ths):
-            raise ConfigError(f"dist_ths: thresholds must be distinct, got {list(ths)!r}")
+            raise ConfigError("dist_ths", f"thresholds must be distinct, got {list(ths)!r}")
         # Floats, so that the summary's per-threshold keys read "1.0" and not "1".
         object.__setattr__(self, "dist_ths", tuple(float(t) for t in ths))
 
         if not _is_real(self.dist_th_tp) or float(self.dist_th_tp) not in self.dist_ths:
-            raise ConfigError(f"dist_th_tp: must be one of dist_ths {list(self.dist_ths)}, got {self.dist_th_tp!r}")
+            raise ConfigError("dist_th_tp", f"must be one of dist_ths {list(self.dist_ths)}, got {self.dist_th_tp!r}")
         object.__setattr__(self, "dist_th_tp", float(self.dist_th_tp))
 
         if not _is_real(self.min_recall) or not 0 <= self.min_recall <= 1:
-            raise ConfigError(f"min_recall: must lie in [0, 1], got {self.min_recall!r}")
+            raise ConfigError("min_recall", f"must lie in [0, 1], got {self.min_recall!r}")
         if not _is_real(self.min_precision) or not 0 <= self.min_precision < 1:
-            raise ConfigError(f"min_precision: must lie in [0, 1), got {self.min_precision!r}")
+            raise ConfigError("min_precision", f"must lie in [0, 1), got {self.min_precision!r}")
         mb = self.max_boxes_per_sample
         if not isinstance(mb, int) or isinstance(mb, bool) or mb < 1:
-            raise ConfigError(f"max_boxes_per_sample: must be a positive integer, got {mb!r}")
+            raise ConfigError("max_boxes_per_sample", f"must be a positive integer, got {mb!r}")
         if not _is_real(self.mean_ap_weight) or self.mean_ap_weight < 0:
-            raise ConfigError(f"mean_ap_weight: must be a non-negative number, got {self.mean_ap_weight!r}")
+            raise ConfigError("mean_ap_weight", f"must be a non-negative number, got {self.mean_ap_weight!r}")
 
     @property
     def class_names(self) -> tuple[str, ...]:
@@ -116,11 +113,11 @@ class DetectionEvalConfig:
     def from_dict(cls, content: Mapping[str, Any]) -> "DetectionEvalConfig":
         """Build from a dict (devkit JSON or our YAML). Missing keys take the cvpr_2019 value."""
         if not isinstance(content, Mapping):
-            raise ConfigError(f"detection eval config: expected a mapping, got {type(content).__name__}")
+            raise ConfigError("detection eval config", f"expected a mapping, got {type(content).__name__}")
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(content) - known)
         if unknown:
-            raise ConfigError(f"{unknown[0]}: unknown key (known: {sorted(known)})")
+            raise ConfigError(unknown[0], f"unknown key (known: {sorted(known)})")
         return cls(**dict(content))
 
     @classmethod
@@ -131,7 +128,7 @@ class DetectionEvalConfig:
         try:
             return cls.from_dict({} if content is None else content)
         except ConfigError as e:
-            raise ConfigError(f"{path}: {e}") from None
+            raise ConfigError(e.key, e.problem, path) from None
 
 
 # The official configuration (devkit detection_cvpr_2019.json).

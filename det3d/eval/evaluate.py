@@ -9,9 +9,6 @@ results JSON and writing metrics_summary.json / metrics_details.json like the de
 from __future__ import annotations
 
 import dataclasses
-import json
-import os
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Mapping
@@ -25,6 +22,7 @@ from det3d.eval.filtering import filter_boxes
 from det3d.eval.matching import accumulate
 from det3d.eval.metrics import DetectionMetrics, compute_metrics
 from det3d.eval.results_json import read_results
+from scenes.fileio import atomic_write_json
 
 
 def evaluate(gt: GroundTruth, pred: DetectionBoxes,
@@ -54,18 +52,6 @@ def evaluate(gt: GroundTruth, pred: DetectionBoxes,
     return dataclasses.replace(metrics, eval_time=time.time() - start)
 
 
-def _write_json(path: Path, content: Any) -> None:
-    """Atomic JSON write (temp file + rename), indented like the devkit's files."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(content, f, indent=2)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
-
-
 def evaluate_results_file(results_path: str | Path, gt: GroundTruth,
                           config: DetectionEvalConfig = CVPR_2019, output_dir: str | Path | None = None,
                           render_curves: bool = False) -> dict[str, Any]:
@@ -80,8 +66,8 @@ def evaluate_results_file(results_path: str | Path, gt: GroundTruth,
     if output_dir is not None:
         out = Path(output_dir)
         out.mkdir(parents=True, exist_ok=True)
-        _write_json(out / "metrics_summary.json", summary)
-        _write_json(out / "metrics_details.json", metrics.details())
+        atomic_write_json(out / "metrics_summary.json", summary, indent=2)
+        atomic_write_json(out / "metrics_details.json", metrics.details(), indent=2)
         if render_curves:
             from det3d.eval.plots import plot_pr_curves  # matplotlib only when asked for
 

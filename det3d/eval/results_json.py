@@ -14,8 +14,6 @@ first offending box, so validation costs little beside ``json.load``.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -23,6 +21,7 @@ import numpy as np
 
 from det3d.eval.boxes import DetectionBoxes
 from det3d.eval.constants import ATTRIBUTE_ID, ATTRIBUTE_NAMES, DETECTION_ID, DETECTION_NAMES, NO_ATTRIBUTE
+from scenes.fileio import atomic_write_json
 
 META_KEYS: tuple[str, ...] = ("use_camera", "use_lidar", "use_radar", "use_map", "use_external")
 BOX_KEYS: tuple[str, ...] = ("sample_token", "translation", "size", "rotation", "velocity",
@@ -203,11 +202,4 @@ def write_results(path: str | Path, preds: DetectionBoxes, meta: Mapping[str, An
     parse_results(content, str(path))  # never write a file our reader (or the devkit) would reject
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(content, f)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    atomic_write_json(path, content, indent=None)

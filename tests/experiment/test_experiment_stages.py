@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from experiment.provenance import git_commit
+from scenes.provenance import Commit, git_commit
 from experiment.run import _short_commit
 from experiment.stages import Stage, run_stage
 
@@ -18,7 +18,7 @@ def test_a_stage_records_its_commit_and_is_skipped_when_rerun(tmp_path):
     stage = Stage("toy", tmp_path / "toy", {"a": 1}, run)
     first = run_stage(stage, log=lambda _: None)
     done = json.loads((tmp_path / "toy" / "DONE.json").read_text())
-    assert done["git"] == git_commit() and done["attempts"] == 1 and not first["skipped"]
+    assert done["git"] == git_commit().as_dict() and done["attempts"] == 1 and not first["skipped"]
     again = run_stage(stage, log=lambda _: None)
     assert again["skipped"] and calls == [False]
     # a changed key reruns the stage and keeps the old outputs beside it
@@ -28,7 +28,7 @@ def test_a_stage_records_its_commit_and_is_skipped_when_rerun(tmp_path):
 
 def test_a_stage_records_the_commit_it_started_at_and_a_commit_made_meanwhile(tmp_path, monkeypatch):
     import experiment.stages as stages
-    states = iter([{"commit": "a" * 40, "dirty": True}, {"commit": "b" * 40, "dirty": False}])
+    states = iter([Commit("a" * 40, True), Commit("b" * 40, False)])
     monkeypatch.setattr(stages, "git_commit", lambda: next(states))
     rec = run_stage(Stage("toy", tmp_path / "toy", {"a": 1}, lambda folder, resume: None), log=lambda _: None)
     assert rec["git"] == {"commit": "a" * 40, "dirty": True}
