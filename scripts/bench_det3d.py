@@ -23,18 +23,16 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import numpy as np
+import torch
 
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-
-from det3d.config import load_detector_config  # noqa: E402
-from det3d.dataset import DetectionDataset, EpochBatchSampler, input_config, training_boxes  # noqa: E402
-from det3d.gt_sampling import build_database  # noqa: E402
-from det3d.model import CenterPoint  # noqa: E402
-from det3d.pipeline import DataSpec, cpu_threads, open_painted, open_reader  # noqa: E402
-from det3d.structures import collate  # noqa: E402
-from det3d.voxelize import voxelize  # noqa: E402
+from det3d.config import load_detector_config
+from det3d.dataset import DetectionDataset, EpochBatchSampler, input_config, training_boxes
+from det3d.gt_sampling import build_database
+from det3d.model import CenterPoint
+from det3d.pipeline import DataSpec, cpu_threads, open_painted, open_reader
+from det3d.structures import collate
+from det3d.voxelize import voxelize
 
 REFERENCE_OVERRIDES = ["neck.layer_nums=[1,2]", "neck.channels=[64,128]", "neck.upsample_channels=[64,64]",
                        "head.share_channels=64", "head.head_channels=64", "head.head_convs=2", "head.final_kernel=3"]

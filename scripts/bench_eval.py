@@ -13,11 +13,11 @@ Prints the times, the speed-up and whether every summary value agrees to 1e-9.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import math
 import platform
 import statistics
-import sys
 import time
 from pathlib import Path
 
@@ -94,9 +94,12 @@ def devkit_run(gt: GroundTruth, pred: DetectionBoxes) -> tuple[dict, float, floa
     from nuscenes.eval.common.config import config_factory
     from nuscenes.eval.detection.evaluate import DetectionEval
 
-    # The test oracle drives the devkit without a NuScenes DB; it lives beside the tests.
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "det3d" / "eval"))
-    from _eval_oracle import FakeNusc, devkit_filter, to_eval_boxes
+    # The test oracle drives the devkit without a NuScenes DB; it lives beside the tests (a file, not a package).
+    oracle_path = Path(__file__).resolve().parents[1] / "tests" / "det3d" / "eval" / "_eval_oracle.py"
+    spec = importlib.util.spec_from_file_location("_eval_oracle", oracle_path)
+    oracle = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(oracle)
+    FakeNusc, devkit_filter, to_eval_boxes = oracle.FakeNusc, oracle.devkit_filter, oracle.to_eval_boxes
 
     ego = {t: tuple(gt.ego_xyz[i]) for i, t in enumerate(gt.sample_tokens)}
     racks = {t: [] for t in gt.sample_tokens}

@@ -20,13 +20,11 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from painting.config import OcclusionConfig  # noqa: E402
-from painting.paint import zbuffer_cells  # noqa: E402
-from painting.views import CameraView, views_from_sample  # noqa: E402
+from painting.config import OcclusionConfig
+from painting.paint import zbuffer_cells
+from painting.views import CameraView, views_from_sample
 
 REAL = Path(__file__).resolve().parents[1] / "tests" / "data" / "nuscenes_sample"
 F32 = np.float32

@@ -23,14 +23,12 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from scenes.synthetic import generator as gen  # noqa: E402
-from scenes.synthetic.config import load_world_config  # noqa: E402
-from scenes.synthetic.job import generate_dataset  # noqa: E402
-from scenes.synthetic.mesh import RayWorld, SceneMesh  # noqa: E402
+from scenes.synthetic import generator as gen
+from scenes.synthetic.config import load_world_config
+from scenes.synthetic.job import generate_dataset
+from scenes.synthetic.mesh import RayWorld, SceneMesh
 
 
 class SplitRayWorld(RayWorld):

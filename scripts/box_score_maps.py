@@ -10,13 +10,11 @@ import argparse
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from painting.sources import ScoreMapWriter, boxes_to_score_maps  # noqa: E402
-from scenes.errors import DataError  # noqa: E402
-from scenes.sample_json import load_sample_json  # noqa: E402
+from painting.sources import ScoreMapWriter, boxes_to_score_maps
+from scenes.errors import DataError
+from scenes.sample_json import load_sample_json
 
 
 def main(argv=None) -> int:

@@ -18,13 +18,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from scenes.errors import DataError  # noqa: E402
-from scenes.fileio import atomic_write_json  # noqa: E402
-from scenes.nuinsseg import convert_dataset  # noqa: E402
+from scenes.errors import DataError
+from scenes.fileio import atomic_write_json
+from scenes.nuinsseg import convert_dataset
 
 SHOWN_UNJOINED = 10
 

@@ -17,7 +17,6 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
 
 
 def main(argv=None) -> int:
@@ -52,13 +51,17 @@ def main(argv=None) -> int:
             gcfg = dataclasses.replace(cfg.gcr, mode=mode)
             same = cross = pairs_same = pairs = 0
             for i in range(0, len(images), args.every):
-                batch, _, targets = collate([images[i]])
+                batch, sizes, targets = collate([images[i]])
                 t = targets[0]
                 if len(t.boxes) == 0:
                     continue
                 with torch.no_grad():
-                    p3 = model.fpn(model.backbone((batch - model.pixel_mean) / model.pixel_std))["p3"][0]
-                    edges = gcr_edges(p3, 8, t.gcr_coords, t.gcr_xyz, t.gcr_valid, gcfg, use_img, use_geo) > 0
+                    # The features the model's GCR uses: the frozen ImageNet trunk's (gcr.guide imagenet) or P3.
+                    x = (batch - model.pixel_mean) / model.pixel_std
+                    feats = {} if model.guide_trunk is not None else model.fpn(model.backbone(x))
+                    guide, stride = model._guide_features(batch, sizes, feats)
+                    edges = gcr_edges(guide[0], stride, t.gcr_coords, t.gcr_xyz, t.gcr_valid, gcfg, use_img,
+                                      use_geo) > 0
                 g = t.gcr_valid.shape[1]
                 inside = torch.arange(g) < cfg.gcr.max_inside  # node slots: inside the 3D box first
                 same_label = inside[:, None] == inside[None, :]

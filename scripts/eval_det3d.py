@@ -15,12 +15,10 @@ import argparse
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from det3d.eval.evaluate import evaluate_results_file, format_summary  # noqa: E402
-from det3d.eval.gt_loader import load_ground_truth  # noqa: E402
-from det3d.eval.results_json import ResultsFormatError  # noqa: E402
-from scenes.errors import DataError  # noqa: E402
+from det3d.eval.evaluate import evaluate_results_file, format_summary
+from det3d.eval.gt_loader import load_ground_truth
+from det3d.eval.results_json import ResultsFormatError
+from scenes.errors import DataError
 
 IGNORED = {"eval_time", "meta"}
 

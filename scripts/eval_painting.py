@@ -13,24 +13,21 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import json
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from painting.config import POLICIES, ConfigError, load_paint_config  # noqa: E402
-from painting.job import DatasetSpec  # noqa: E402
-from painting.metrics import moving_mask, point_agreement, seen_and_argmax, sweep_gt_channels  # noqa: E402
-from painting.paint import paint_with_config  # noqa: E402
-from painting.sources import DirectorySource, OracleSource  # noqa: E402
-from painting.views import views_from_sample  # noqa: E402
-from scenes.errors import DataError  # noqa: E402
-from scenes.fileio import atomic_write_json  # noqa: E402
-from scenes.layout import RAW_FIELDS  # noqa: E402
+from painting.config import POLICIES, ConfigError, load_paint_config
+from painting.job import DatasetSpec
+from painting.metrics import moving_mask, point_agreement, seen_and_argmax, sweep_gt_channels
+from painting.paint import paint_with_config
+from painting.sources import DirectorySource, OracleSource
+from painting.views import views_from_sample
+from scenes.errors import DataError
+from scenes.fileio import atomic_write_json
+from scenes.layout import RAW_FIELDS
 
 REPO = Path(__file__).resolve().parents[1]
 LAG_BINS = (0.0, 0.001, 0.15, 0.3, 0.5)   # keyframe, then sweeps by time lag (s)

@@ -14,11 +14,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from scenes.errors import DataError  # noqa: E402
+from scenes.errors import DataError
 
 
 def main(argv=None) -> int:

@@ -12,15 +12,12 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from scenes.config import ConfigError  # noqa: E402
-from scenes.errors import DataError  # noqa: E402
-from scenes.synthetic import VAL_SPLIT, VERSION  # noqa: E402
-from scenes.synthetic.config import load_world_config  # noqa: E402
-from scenes.synthetic.job import generate_dataset, parse_shard  # noqa: E402
+from scenes.config import ConfigError
+from scenes.errors import DataError
+from scenes.synthetic import VAL_SPLIT, VERSION
+from scenes.synthetic.config import load_world_config
+from scenes.synthetic.job import generate_dataset, parse_shard
 
 
 def main(argv=None) -> int:

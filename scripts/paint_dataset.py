@@ -24,15 +24,13 @@ import sys
 from pathlib import Path
 from typing import Any, Mapping
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from painting.config import ConfigError, load_paint_config  # noqa: E402
-from painting.job import SAMPLE_JSON, DatasetSpec, PaintJob, run_job  # noqa: E402
-from painting.sources import DirectorySource, OracleSource, file_sha256  # noqa: E402
-from scenes.errors import DataError  # noqa: E402
-from scenes.structures import Sample  # noqa: E402
+from painting.config import ConfigError, load_paint_config
+from painting.job import SAMPLE_JSON, DatasetSpec, PaintJob, run_job
+from painting.sources import DirectorySource, OracleSource, file_sha256
+from scenes.errors import DataError
+from scenes.structures import Sample
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = REPO / "configs" / "painting" / "default.yaml"

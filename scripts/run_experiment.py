@@ -16,12 +16,10 @@ import argparse
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from experiment.config import ConfigError, load_experiment  # noqa: E402
-from experiment.run import STAGE_KINDS, run_experiment  # noqa: E402
-from experiment.stages import StageFailed  # noqa: E402
-from scenes.errors import DataError  # noqa: E402
+from experiment.config import ConfigError, load_experiment
+from experiment.run import STAGE_KINDS, run_experiment
+from experiment.stages import StageFailed
+from scenes.errors import DataError
 
 
 def main(argv=None) -> int:

@@ -21,10 +21,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from seg2d.config import ALL_VARIANTS, VARIANTS  # Table 4 rows in order, + Table 1's references
 
-from seg2d.config import ALL_VARIANTS, VARIANTS  # noqa: E402  (Table 4 rows in order, + Table 1's references)
+REPO = Path(__file__).resolve().parents[1]
 
 
 def run(cmd: list[str]) -> None:

@@ -17,15 +17,13 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import torch
 
-import torch  # noqa: E402
-
-from det3d.config import ConfigError, load_detector_config  # noqa: E402
-from det3d.distributed import init_distributed  # noqa: E402
-from det3d.pipeline import (DataSpec, evaluate_detector, load_model, summary_line, train_detector,  # noqa: E402
+from det3d.config import ConfigError, load_detector_config
+from det3d.distributed import init_distributed
+from det3d.pipeline import (DataSpec, evaluate_detector, load_model, summary_line, train_detector,
                             write_run_info)
-from scenes.errors import DataError  # noqa: E402
+from scenes.errors import DataError
 
 
 def main(argv=None) -> int:

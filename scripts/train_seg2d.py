@@ -17,10 +17,8 @@ import shlex
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from scenes.config import ConfigError  # noqa: E402
-from scenes.errors import DataError  # noqa: E402
+from scenes.config import ConfigError
+from scenes.errors import DataError
 
 
 def continue_command(argv: list[str]) -> str:
