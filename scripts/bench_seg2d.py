@@ -20,8 +20,6 @@ import os
 import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
 REPO = Path(__file__).resolve().parents[1]
 # The segmenter as it was before the ImageNet trunk and stride-4 masks (commit f2a47c7's configs).
 BEFORE = ["backbone.kind=resnet", "backbone.depth=10", "backbone.width=32", "backbone.norm=gn",
