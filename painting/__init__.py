@@ -4,7 +4,7 @@ No torch and no seg2d here: score maps come through the torch-free ``painting.so
 (seg2d is adapted to it in ``scripts/paint_dataset.py``). docs/PAINTING.md gives the design and the measured
 numbers; the decisions in brief:
 
-- Output (docs/CONVENTIONS.md, "Points"): float32 N x (5 + 11) = the 5 raw channels, then [background, car, ..., barrier].
+- Output (docs/CONVENTIONS.md, "Points"): float32 N x PAINTED_DIMS (scenes.layout) = the raw channels, then [background, car, ..., barrier].
   A point some camera sees has scores summing to 1; a point no camera sees is all zeros.
 - ``paint(points [N, 5], views: Sequence[CameraView], policy=..., occlusion=...) -> [N, 16]``. A
   ``CameraView`` holds the camera name, the keyframe ``lidar2img`` (``Sample.lidar2img``: LiDAR -> ego(t_lidar)

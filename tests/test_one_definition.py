@@ -1,0 +1,95 @@
+"""Each contract has one definition (issue 16), read from the package sources: the point and score-map
+layouts live in scenes.layout, provenance in scenes.provenance, ConfigError in scenes.config; scripts import
+the installed package; imports point one way (scenes below everything, painting never imports seg2d/torch)."""
+import ast
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+PACKAGES = ("scenes", "seg2d", "painting", "det3d", "experiment")
+LAYOUT = REPO / "scenes" / "layout.py"
+
+
+def _sources(*packages: str) -> list[Path]:
+    return sorted(p for pkg in packages for p in (REPO / pkg).rglob("*.py"))
+
+
+def _definitions(name: str) -> list[str]:
+    """Files that define ``name`` at module level (a def or a class)."""
+    found = []
+    for path in _sources(*PACKAGES) + sorted((REPO / "scripts").glob("*.py")):
+        for node in ast.parse(path.read_text()).body:
+            if isinstance(node, (ast.FunctionDef, ast.ClassDef)) and node.name == name:
+                found.append(str(path.relative_to(REPO)))
+    return found
+
+
+@pytest.mark.parametrize("name, home", [("git_commit", "scenes/provenance.py"), ("ConfigError", "scenes/config.py")])
+def test_defined_once(name, home):
+    assert _definitions(name) == [home]
+
+
+def test_no_commit_lookup_outside_scenes_provenance():
+    hits = [str(p.relative_to(REPO)) for p in _sources(*PACKAGES) + sorted((REPO / "scripts").glob("*.py"))
+            if "rev-parse" in p.read_text() and p != REPO / "scenes" / "provenance.py"]
+    assert hits == []
+
+
+def test_scripts_import_the_installed_package():
+    for path in sorted((REPO / "scripts").glob("*.py")):
+        text = path.read_text()
+        assert "sys.path.insert" not in text and "noqa: E402" not in text, path.name
+
+
+# A channel count written as a number: the old literals and their arithmetic.
+CHANNEL_LITERALS = [
+    r"\bNS\s*=\s*\d", r"\b5\s*\+\s*(NUM_SCORE_CHANNELS|11)\b", r"\b1\s*\+\s*NUM_CLASSES\b",
+    r"(NUM_SCORE_CHANNELS|PAINTED_DIMS|RAW_DIMS|RAW_CHANNELS|PAINTED_CHANNELS|POINT_DIMS)\s*=\s*\d",
+    r"SCORE_CHANNELS[^=\n]*=\s*\(\s*\"background\"", r"\bchannels\s*[!=]=\s*(5|11|16)\b",
+    r"\bnum_classes:\s*int\s*=\s*\d",
+]
+
+
+def test_no_channel_count_literal_outside_the_layout_module():
+    bad = []
+    for path in _sources("scenes", "seg2d", "painting", "det3d"):
+        if path == LAYOUT:
+            continue
+        for i, line in enumerate(path.read_text().splitlines(), 1):
+            code = line.split("#", 1)[0]
+            bad += [f"{path.relative_to(REPO)}:{i}: {line.strip()}" for rx in CHANNEL_LITERALS if re.search(rx, code)]
+    assert bad == []
+
+
+def test_per_world_det3d_yamls_take_channels_from_the_input():
+    for name in ("synthetic_raw", "nuscenes_raw", "synthetic_tiny"):
+        points = yaml.safe_load((REPO / "configs" / "det3d" / f"{name}.yaml").read_text())["points"]
+        assert "channels" not in points, name
+
+
+def _imports(path: Path) -> set[str]:
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            out.add(node.module.split(".")[0])
+    return out
+
+
+# What each package may import of the project's own packages (Architecture: imports point downward only).
+ALLOWED = {"scenes": {"scenes"}, "painting": {"scenes", "painting"}, "seg2d": {"scenes", "seg2d"},
+           "det3d": {"scenes", "painting", "det3d"}}
+
+
+@pytest.mark.parametrize("package", sorted(ALLOWED))
+def test_imports_point_one_way(package):
+    ours = set(PACKAGES)
+    for path in _sources(package):
+        wrong = (_imports(path) & ours) - ALLOWED[package]
+        assert not wrong, f"{path.relative_to(REPO)} imports {sorted(wrong)}"
+    if package in ("scenes", "painting"):
+        assert not any("torch" in _imports(p) for p in _sources(package)), f"{package} must stay torch-free"
