@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from scenes.errors import DataError
 
@@ -30,6 +31,9 @@ def main(argv=None) -> int:
     ap.add_argument("--vis", type=int, default=4, help="validation images in the PNG")
     ap.add_argument("--threads", type=int, help="torch intra-op threads")
     ap.add_argument("--table", nargs="+", metavar="RUN", help="gather these runs' metrics into the ablation table")
+    ap.add_argument("--results", nargs=2, metavar=("TABLE", "WORLD"),
+                    help="with --table: also write OUT/<TABLE>.json in the docs/results layout "
+                         "(TABLE seg2d_ablation or seg2d_table1; WORLD e.g. 'benchmark, world_seed 0')")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     try:
@@ -37,6 +41,12 @@ def main(argv=None) -> int:
             from seg2d.ablation import markdown_table, write_table
 
             table = write_table(args.table, args.out)
+            if args.results:
+                from scenes.fileio import atomic_write_json
+                from seg2d.ablation import results_json
+
+                name, world = args.results
+                atomic_write_json(Path(args.out) / f"{name}.json", results_json(args.table, name, world), indent=1)
             print(markdown_table(table), end="")
             return 0
         if not (args.ckpt and args.data):

@@ -17,8 +17,8 @@ from scenes.fileio import atomic_write_bytes, atomic_write_json, read_json
 from .coco_eval import METRICS
 from .config import REFERENCE_VARIANTS, VARIANTS
 
-__all__ = ["ROWS", "TABLE1_ROWS", "ablation_table", "find_metrics", "markdown_table", "table1", "table1_markdown",
-           "write_table"]
+__all__ = ["ROWS", "TABLE1_ROWS", "ablation_table", "find_metrics", "markdown_table", "results_json", "table1",
+           "table1_markdown", "write_table"]
 
 # variant -> (row label, PLA, GCR image, GCR geometry), in the paper's order.
 ROWS = {
@@ -149,6 +149,26 @@ def table1_markdown(table: dict, metrics: tuple[str, ...] = METRICS) -> str:
         cells.append(",".join(str(s) for s in r["seeds"]))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def results_json(runs: Iterable[str | Path], table: str, world: str) -> dict:
+    """A published results file (docs/results layout, docs/CONVENTIONS.md): percent, one value per seed.
+
+    ``table`` is "seg2d_ablation" (the Table-4 variants, in their order) or "seg2d_table1" (its five rows);
+    each row holds ``seeds`` and, per metric and per class, the values in the order of ``seeds``.
+    """
+    by_variant, sources = _gather(runs)
+    order = ROWS if table == "seg2d_ablation" else TABLE1_ROWS
+    rows = {}
+    for variant in (v for v in order if v in by_variant):
+        ms = [by_variant[variant][s] for s in sorted(by_variant[variant])]
+        row = {"seeds": sorted(by_variant[variant]), **{k: [m.get(k) for m in ms] for k in METRICS}}
+        row["per_class"] = {c: [m["per_class"].get(c) for m in ms] for c in ms[0].get("per_class", {})}
+        row["commits"] = sorted({m.get("git_commit") or "unknown" for m in ms})
+        rows[variant] = row
+    commits = sorted({c for r in rows.values() for c in r["commits"]})
+    return {"table": table, "unit": "percent", "commit": commits[0] if len(commits) == 1 else commits,
+            "world": world, "rows": rows, "sources": sources}
 
 
 def write_table(runs: Iterable[str | Path], out: str | Path) -> dict:
