@@ -1,0 +1,60 @@
+#!/usr/bin/env python3
+r"""How a painted store paints the keyframe LiDAR points, against the ground-truth 3D boxes.
+
+    .venv/bin/python scripts/painted_store_accuracy.py --store runs/benchmark/painted/lwsis_s0/synthetic_val \
+        --data runs/benchmark/world --version v1.0-synthetic --split synthetic_val
+
+Pools every keyframe point (time lag 0) of every sample: ``bg_bleed`` is the share of the seen points
+outside every GT 3D box whose top score is a foreground class (a road painted "car" shows up here);
+``fg_recall`` / ``fg_precision`` are the object points' (painting.metrics). Prints one JSON object.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--store", required=True, help="painted store folder")
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--version", default="v1.0-synthetic")
+    ap.add_argument("--split", default="synthetic_val")
+    args = ap.parse_args(argv)
+
+    import numpy as np
+
+    from painting.metrics import gt_channels, seen_and_argmax
+    from painting.store import PaintedStore
+    from scenes import NuScenesReader
+    from scenes.layout import RAW_FIELDS
+
+    store = PaintedStore(args.store)
+    reader = NuScenesReader(args.data, args.version, args.split, nsweeps=1)
+    lag = RAW_FIELDS.index("time_lag")
+    counts = dict.fromkeys(("bg_seen", "bg_painted_fg", "fg_seen", "fg_right", "pred_fg", "pred_fg_right"), 0)
+    samples = 0
+    for token in store.tokens:
+        painted = store.load(token)
+        painted = painted[painted[:, lag] == 0]  # keyframe points: the boxes hold at their time
+        boxes = reader.load(reader.index.sample_lookup[token], with_points=False).boxes
+        gt, _ = gt_channels(painted, boxes)
+        seen, pred = seen_and_argmax(painted)
+        fg = gt > 0
+        counts["bg_seen"] += int((~fg & seen).sum())
+        counts["bg_painted_fg"] += int((~fg & seen & (pred > 0)).sum())
+        counts["fg_seen"] += int((fg & seen).sum())
+        counts["fg_right"] += int((fg & seen & (pred == gt)).sum())
+        counts["pred_fg"] += int((seen & (pred > 0)).sum())
+        counts["pred_fg_right"] += int((seen & (pred > 0) & (pred == gt)).sum())
+        samples += 1
+    ratio = lambda a, b: round(100.0 * counts[a] / counts[b], 3) if counts[b] else None  # noqa: E731
+    print(json.dumps({"store": args.store, "samples": samples, "bg_bleed": ratio("bg_painted_fg", "bg_seen"),
+                      "fg_recall": ratio("fg_right", "fg_seen"), "fg_precision": ratio("pred_fg_right", "pred_fg"),
+                      "unit": "percent of keyframe points", **counts}, indent=1))
+    return 0 if samples else 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,42 @@
+"""scripts/painted_store_accuracy.py: pooled keyframe-point accuracy of a painted store against the 3D boxes."""
+from __future__ import annotations
+
+import functools
+import json
+
+import numpy as np
+
+from painting.config import PaintConfig
+from painting.job import DatasetSpec, PaintJob, run_job
+from painting.metrics import gt_channels, seen_and_argmax
+from painting.sources import OracleSource
+from painting.store import PaintedStore
+from scenes.layout import RAW_FIELDS
+from scenes.synthetic import VAL_SPLIT, VERSION
+from tests_common import load_script
+
+
+def test_bleed_and_recall_pool_the_keyframe_points(tiny_world_root, tmp_path, capsys):
+    spec = DatasetSpec(str(tiny_world_root), VERSION, VAL_SPLIT, nsweeps=3)
+    job = PaintJob(spec, str(tmp_path / "oracle"), PaintConfig(),
+                   functools.partial(OracleSource, str(tiny_world_root), VERSION), progress=False)
+    run_job(job)
+    rc = load_script("painted_store_accuracy").main(["--store", str(tmp_path / "oracle"), "--data",
+                                                     str(tiny_world_root), "--split", VAL_SPLIT])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and out["samples"] == 3
+    # Recount independently: keyframe points only (time lag 0), against the keyframe boxes.
+    store, dataset = PaintedStore(tmp_path / "oracle"), spec.open()
+    bg_seen = bg_fg = 0
+    for token in store.tokens:
+        painted = store.load(token)
+        painted = painted[painted[:, RAW_FIELDS.index("time_lag")] == 0]
+        gt, _ = gt_channels(painted, dataset.load(token).boxes)
+        seen, pred = seen_and_argmax(painted)
+        bg_seen += int(((gt == 0) & seen).sum())
+        bg_fg += int(((gt == 0) & seen & (pred > 0)).sum())
+    assert out["bg_seen"] == bg_seen and out["bg_painted_fg"] == bg_fg
+    assert out["bg_bleed"] == round(100.0 * bg_fg / bg_seen, 3)
+    # GT masks paint object points right almost always; parallax makes some background bleed.
+    assert out["fg_recall"] > 85.0 and 0.0 < out["bg_bleed"] < 20.0
+    assert np.isclose(out["fg_precision"], 100.0 * out["pred_fg_right"] / out["pred_fg"], atol=1e-3)
