@@ -92,17 +92,20 @@ class LWSISModel(nn.Module):
             self.guide_trunk.eval()  # frozen: its BN statistics never move
         return self
 
+    def _normalise(self, images: torch.Tensor, image_sizes: list[tuple[int, int]]) -> torch.Tensor:
+        """The trunk's input normalisation, then zero padding (AdelaiDet pads the normalised image with zeros)."""
+        valid = torch.zeros_like(images[:, :1])
+        for b, (h, w) in enumerate(image_sizes):
+            valid[b, :, :h, :w] = 1.0
+        return (images - self.pixel_mean) / self.pixel_std * valid
+
     def _features(
         self, images: torch.Tensor, image_sizes: list[tuple[int, int]]
     ) -> tuple[dict[str, torch.Tensor], FCOSOutputs, torch.Tensor]:
         """FPN features, FCOS outputs and mask features, in fp32 whatever the compute dtype."""
         if images.shape[-2] % self.size_divisibility or images.shape[-1] % self.size_divisibility:
             raise ValueError(f"pad images to multiples of {self.size_divisibility} (seg2d.targets.batch_images)")
-        valid = torch.zeros_like(images[:, :1])
-        for b, (h, w) in enumerate(image_sizes):
-            valid[b, :, :h, :w] = 1.0
-        # Normalise, then zero the padding (AdelaiDet pads the normalised image with zeros).
-        x = (images - self.pixel_mean) / self.pixel_std * valid
+        x = self._normalise(images, image_sizes)
         if self.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         with autocast(self.trunk_dtype, x.device.type):
@@ -124,11 +127,8 @@ class LWSISModel(nn.Module):
         """(features, stride) for GCR's S_img: the frozen ImageNet trunk's, or the detached P3."""
         if self.guide_trunk is None:
             return feats["p3"].detach(), GUIDE_STRIDE
-        valid = torch.zeros_like(images[:, :1])
-        for b, (h, w) in enumerate(image_sizes):
-            valid[b, :, :h, :w] = 1.0
-        x = (images - self.pixel_mean) / self.pixel_std * valid
-        with autocast(self.compute_dtype, x.device.type):
+        x = self._normalise(images, image_sizes)
+        with autocast(self.trunk_dtype, x.device.type):
             out = self.guide_trunk(x)[self.guide_level]
         return out.float(), 2 ** (int(self.guide_level[1:]))
 

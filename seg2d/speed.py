@@ -16,7 +16,6 @@ from .config import Seg2DConfig
 from .data import TrainImage, collate
 from .inference import SegmenterScoreSource
 from .model import build_model
-from .precision import resolve_dtype
 from .schedule import batch_plan, build_optimizer
 
 __all__ = ["conv_reference_gflops", "inference_speed", "reference_gflops", "training_speed"]
@@ -69,8 +68,7 @@ def training_speed(cfg: Seg2DConfig, images: Sequence[TrainImage], steps: int = 
     """
     tc = cfg.train
     torch.manual_seed(tc.seed)
-    model = build_model(cfg).train()
-    model.set_compute(resolve_dtype(cfg.compute.precision, "cpu"), cfg.compute.channels_last)
+    model = build_model(cfg).train()  # build_model applies the config's CPU numerics
     optimizer = build_optimizer(model, tc)
     times = []
     for k in range(warmup + steps):
@@ -99,7 +97,6 @@ def inference_speed(cfg: Seg2DConfig, frames: Sequence[np.ndarray], model=None, 
     if model is None:
         torch.manual_seed(cfg.train.seed)
         model = build_model(cfg)
-        model.set_compute(resolve_dtype(cfg.compute.precision, "cpu"), cfg.compute.channels_last)
     source = SegmenterScoreSource(model.eval(), input_scale=cfg.train.image_scale, batch_size=batch_size)
     source.instances(list(frames[: batch_size * warmup]))
     t0 = time.perf_counter()
