@@ -1,5 +1,5 @@
-"""torch.distributed helpers: process-group set-up from torchrun's environment, global sums, and a
-BatchNorm whose statistics span the whole global batch.
+"""A BatchNorm whose statistics span the whole global batch (process-group set-up and collectives are
+:mod:`trainbase.distributed`, shared with seg2d).
 
 Why the custom BatchNorm: the DDP check demands that W processes on B/W samples each train exactly
 like one process on B. Per-process BatchNorm sees different statistics, and torch's SyncBatchNorm
@@ -9,53 +9,13 @@ With one process it is plain ``F.batch_norm``.
 """
 from __future__ import annotations
 
-import os
-from dataclasses import dataclass
-
 import torch
-import torch.distributed as dist
 import torch.nn.functional as F
 from torch import nn
 
+from trainbase.distributed import world_size
 
-@dataclass(frozen=True)
-class DistInfo:
-    rank: int = 0
-    world_size: int = 1
-    local_rank: int = 0
-
-    @property
-    def is_main(self) -> bool:
-        return self.rank == 0
-
-
-def init_distributed(device: str) -> DistInfo:
-    """Join the process group torchrun describes (RANK/WORLD_SIZE env), gloo on CPU and NCCL on CUDA."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world <= 1:
-        return DistInfo()
-    rank, local = int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0"))
-    if not dist.is_initialized():
-        dist.init_process_group("nccl" if device.startswith("cuda") else "gloo", rank=rank, world_size=world)
-    return DistInfo(rank=rank, world_size=world, local_rank=local)
-
-
-def world_size() -> int:
-    return dist.get_world_size() if dist.is_available() and dist.is_initialized() else 1
-
-
-def global_sum(t: torch.Tensor) -> torch.Tensor:
-    """Sum of a (non-differentiable) tensor over all processes; identity when not distributed."""
-    if world_size() == 1:
-        return t
-    t = t.detach().clone()
-    dist.all_reduce(t)
-    return t
-
-
-def barrier() -> None:
-    if world_size() > 1:
-        dist.barrier()
+__all__ = ["GlobalBatchNorm"]
 
 
 class GlobalBatchNorm(nn.Module):

@@ -10,9 +10,10 @@ import torch
 from torch import nn
 
 from det3d.config import REG_CHANNELS, HeadConfig
-from det3d.distributed import GlobalBatchNorm, global_sum, world_size
+from det3d.distributed import GlobalBatchNorm
 from det3d.losses import clamped_sigmoid, focal_loss_sums, reg_l1_sums
 from det3d.structures import BatchTargets, TaskPrediction
+from trainbase.distributed import global_sum, world_size
 
 # regression branches and their widths, in the REG_CHANNELS order
 REG_BRANCHES = (("offset", 2), ("z", 1), ("size", 3), ("rot", 2), ("vel", 2))

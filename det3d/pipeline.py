@@ -22,19 +22,19 @@ from tqdm import tqdm
 
 from det3d.config import DetectorConfig, config_to_dict
 from det3d.dataset import DetectionDataset, PaintedSource, input_config, training_boxes
-from det3d.distributed import DistInfo, barrier
 from det3d.eval import evaluate
 from det3d.eval.gt_loader import load_ground_truth
 from det3d.export import write_predictions
 from det3d.gt_sampling import GTDatabase, build_database
 from det3d.inference import predict
 from det3d.model import CenterPoint
-from det3d.train import fit, load_checkpoint, save_checkpoint
+from det3d.train import fit, read_detector, save_detector
 from scenes.config import config_hash
 from scenes.errors import DataError
 from scenes.fileio import atomic_write_bytes, atomic_write_json
 from scenes.provenance import git_commit
 from scenes.reader import NuScenesReader
+from trainbase.distributed import DistInfo, barrier
 
 
 @dataclass(frozen=True)
@@ -122,7 +122,7 @@ def train_detector(cfg: DetectorConfig, train: DataSpec, out: str | Path, device
                                                      int(os.environ.get("LOCAL_WORLD_SIZE", "1"))))
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    commit = git_commit().label
+    commit = git_commit()
     reader = open_reader(train, cfg)
     painted = open_painted(train, reader, cfg)
     cfg = input_config(cfg, painted)       # points.channels from the input: config.yaml and model.pt record it
@@ -135,17 +135,17 @@ def train_detector(cfg: DetectorConfig, train: DataSpec, out: str | Path, device
     dataset = DetectionDataset(reader, cfg, train=True, painted=painted, gt_db=db, seed=cfg.train.seed)
     result = fit(cfg, dataset, out, device, dist_info, resume, stop_after_epoch, commit)
     if result.finished and dist_info.is_main:
-        save_checkpoint(out / "model.pt", result.model, None, None, result.epochs_done, result.steps, cfg, commit,
-                        {"seed": cfg.train.seed, "train_split": train.split})
+        save_detector(out / "model.pt", result.model, cfg, result.epochs_done, result.steps, commit,
+                      {"seed": cfg.train.seed, "train_split": train.split})
     return result
 
 
 def load_model(path: str | Path, device: str = "cpu") -> CenterPoint:
     """A trained detector from ``model.pt`` or ``checkpoint.pt`` (config read from the file)."""
     from det3d.config import config_from_dict
-    state = load_checkpoint(path, map_location=device)
-    model = CenterPoint(config_from_dict(state["config"])).to(device)
-    model.load_state_dict(state["model"])
+    saved = read_detector(path, device)
+    model = CenterPoint(config_from_dict(saved.config)).to(device)
+    model.load_state_dict(saved.model)
     return model.eval()
 
 

@@ -21,14 +21,14 @@ from tqdm import tqdm
 from det3d.config import DetectorConfig
 from det3d.config import config_to_dict
 from det3d.dataset import DetectionDataset, EpochBatchSampler
-from det3d.distributed import DistInfo, barrier, global_sum
 from det3d.model import CenterPoint
 from det3d.structures import collate
-from scenes.config import config_diff
-from scenes.errors import DataError
-from scenes.fileio import atomic_save, atomic_write_bytes, read_checkpoint
+from scenes.provenance import Commit, git_commit
+from trainbase.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from trainbase.distributed import DistInfo, barrier, global_sum
+from trainbase.resume import check_same_config, training_state, truncate_log
 
-CHECKPOINT_FORMAT = 1
+KIND = "det3d"
 CHECKPOINT = "checkpoint.pt"
 LOG = "log.jsonl"
 
@@ -52,39 +52,24 @@ def build_optimizer(model: torch.nn.Module, cfg: DetectorConfig, steps_per_epoch
     return opt, sched
 
 
-def save_checkpoint(path: Path, model: CenterPoint, opt, sched, epoch: int, step: int, cfg: DetectorConfig,
-                    commit: str, extra: dict | None = None) -> None:
-    """Atomic; loadable with ``torch.load(path, weights_only=True)``."""
-    state = {"format": CHECKPOINT_FORMAT, "model": model.state_dict(), "epoch": epoch, "step": step,
-             "config": config_to_dict(cfg), "git_commit": commit, **(extra or {})}
-    if opt is not None:
-        state["optimizer"], state["scheduler"] = opt.state_dict(), sched.state_dict()
-    atomic_save(path, lambda p: torch.save(state, p))
+def save_detector(path: Path, model: CenterPoint, cfg: DetectorConfig, epoch: int, step: int, commit: Commit,
+                  extra: dict | None = None, opt: torch.optim.Optimizer | None = None, sched=None) -> None:
+    """Atomic, in the shared schema (:mod:`trainbase.checkpoint`); optimiser and scheduler for resuming."""
+    save_checkpoint(path, KIND, model, config_to_dict(cfg), step=step, epoch=epoch, optimizer=opt,
+                    scheduler=sched, extra=extra, commit=commit)
 
 
-def load_checkpoint(path: str | Path, map_location="cpu") -> dict:
-    """A det3d checkpoint, read with ``weights_only=True``; a file that is not one is a DataError naming it."""
-    path = Path(path)
-    state = read_checkpoint(path, lambda p: torch.load(p, map_location=map_location, weights_only=True),
-                            "det3d checkpoint", ("format", "model", "config"))
-    if state.get("format") != CHECKPOINT_FORMAT:
-        raise DataError(path, "format", f"expected checkpoint format {CHECKPOINT_FORMAT}, got {state.get('format')}")
-    return state
-
-
-def _truncate_log(path: Path, step: int) -> None:
-    """Drop log lines past the resumed step (the interrupted epoch is rerun and logged again)."""
-    if not path.is_file():
-        return
-    keep = [ln for ln in path.read_text().splitlines() if ln.strip() and json.loads(ln).get("step", 0) <= step]
-    atomic_write_bytes(path, ("\n".join(keep) + "\n" if keep else "").encode())
+def read_detector(path: str | Path, device: str = "cpu") -> Checkpoint:
+    """A det3d checkpoint of any schema version; a file that is not one is a DataError naming it."""
+    return load_checkpoint(path, KIND, device)
 
 
 def fit(cfg: DetectorConfig, dataset: DetectionDataset, out_dir: str | Path, device: str = "cpu",
         dist_info: DistInfo = DistInfo(), resume: bool = False, stop_after_epoch: int | None = None,
-        commit: str = "unknown", on_epoch: Callable[[int, CenterPoint], None] | None = None) -> FitResult:
+        commit: Commit | None = None, on_epoch: Callable[[int, CenterPoint], None] | None = None) -> FitResult:
     """Train ``cfg.train.epochs`` epochs (or until ``stop_after_epoch``), checkpointing each epoch."""
     t0, c0 = time.perf_counter(), time.process_time()
+    commit = commit or git_commit()
     out = Path(out_dir)
     tc = cfg.train
     torch.manual_seed(tc.seed)
@@ -97,17 +82,14 @@ def fit(cfg: DetectorConfig, dataset: DetectionDataset, out_dir: str | Path, dev
     start_epoch, step = 0, 0
     ckpt_path = out / CHECKPOINT
     if resume and ckpt_path.is_file():
-        state = load_checkpoint(ckpt_path, map_location=device)
-        diff = config_diff(state["config"], cfg)
-        if diff:
-            raise DataError(ckpt_path, "config", f"the checkpoint was trained with a different config (sections "
-                                                  f"{diff} differ); use a new --out or the same config")
-        model.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        sched.load_state_dict(state["scheduler"])
-        start_epoch, step = int(state["epoch"]), int(state["step"])
+        saved = training_state(read_detector(ckpt_path, device), scheduler=True)
+        check_same_config(saved.config, cfg, ckpt_path)
+        model.load_state_dict(saved.model)
+        opt.load_state_dict(saved.optimizer)
+        sched.load_state_dict(saved.scheduler)
+        start_epoch, step = int(saved.epoch or 0), saved.step
         if dist_info.is_main:
-            _truncate_log(out / LOG, step)
+            truncate_log(out / LOG, "step", step)
     net = model
     if dist_info.world_size > 1:
         net = DistributedDataParallel(model, device_ids=[dist_info.local_rank] if device.startswith("cuda") else None)
@@ -139,8 +121,8 @@ def fit(cfg: DetectorConfig, dataset: DetectionDataset, out_dir: str | Path, dev
                                               "grad_norm": float(grad_norm), **scalars}) + "\n")
                         log.flush()
             if dist_info.is_main:
-                save_checkpoint(ckpt_path, model, opt, sched, epoch + 1, step, cfg, commit,
-                                {"seed": tc.seed, "world_size": dist_info.world_size})
+                save_detector(ckpt_path, model, cfg, epoch + 1, step, commit,
+                              {"seed": tc.seed, "world_size": dist_info.world_size}, opt, sched)
                 log.write(json.dumps({"epoch": epoch, "step": step, "event": "epoch_end",
                                       "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0}) + "\n")
                 log.flush()

@@ -5,9 +5,8 @@ import contextlib
 import json
 import os
 import tempfile
-import warnings
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any, Callable, Iterator
 
 import numpy as np
 
@@ -136,39 +135,3 @@ def save_points(path: str | os.PathLike, points: np.ndarray) -> None:
     if pts.ndim != 2:
         raise DataError(path, "points", f"expected a 2-D array, got shape {pts.shape}")
     atomic_write_bytes(path, pts.tobytes())
-
-
-def _loader_reason(err: Exception) -> str:
-    """One line of what the loader said, without torch's advice to load the file unsafely."""
-    lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
-    line = next((ln for ln in lines if "GLOBAL" in ln or "Unsupported" in ln), lines[0] if lines else "")
-    return f"{type(err).__name__}: {line.split('. ')[0][:160]}"
-
-
-def read_checkpoint(path: str | os.PathLike, load: Callable[[Path], Any], what: str,
-                    required: Iterable[str]) -> dict:
-    """``load(path)`` a checkpoint and check that it is a dict holding the ``required`` keys.
-
-    ``load`` is the caller's safe loader (``torch.load(..., weights_only=True)``; this module stays free of
-    torch). Whatever it raises for a file that is not one of ours (pickled code, a torn zip, a text file) is
-    a DataError naming the path and what was expected: no traceback from deep inside torch, and no retry
-    with a loader that would run the file's code.
-    """
-    path = Path(path)
-    required = list(required)
-    if not path.is_file():
-        raise DataError(path, "checkpoint", f"{what} not found")
-    expected = (f"expected a {what}: a torch.save file of tensors, numbers, strings, lists and dicts with keys "
-                f"{required}, read with weights_only=True (nothing in the file was run)")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # torch warns about pickle protocols before failing anyway
-            payload = load(path)
-    except Exception as e:  # noqa: BLE001  (any failure of the loader means "not our checkpoint")
-        raise DataError(path, "checkpoint", f"not a valid {what} ({_loader_reason(e)}); {expected}") from None
-    if not isinstance(payload, dict):
-        raise DataError(path, "checkpoint", f"holds a {type(payload).__name__}; {expected}")
-    missing = [k for k in required if k not in payload]
-    if missing:
-        raise DataError(path, "checkpoint", f"lacks {missing}; {expected}")
-    return payload

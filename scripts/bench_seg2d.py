@@ -44,7 +44,7 @@ def main(argv=None) -> int:
 
     import torch
 
-    from seg2d.checkpoint import load_checkpoint
+    from seg2d.checkpoint import load_segmenter
     from seg2d.config_io import load_config
     from seg2d.data import DataSource
     from seg2d.dataset import PreparedImages
@@ -69,7 +69,7 @@ def main(argv=None) -> int:
         entry = {"train": train_speed, "overrides": [*extra, *args.set],
                  "minutes_for_config_iterations": cfg.train.iterations * train_speed["s_per_step"] / 60}
         if not args.no_inference:
-            model = load_checkpoint(ckpts[label])[0] if label in ckpts else None
+            model = load_segmenter(ckpts[label])[0] if label in ckpts else None
             entry["inference"] = {**inference_speed(cfg, frames, model), "weights": ckpts.get(label, "initial")}
         result["variants"][label] = entry
     first = next(iter(result["variants"].values()))

@@ -30,7 +30,7 @@ def main(argv=None) -> int:
 
     import torch
 
-    from seg2d.checkpoint import load_checkpoint
+    from seg2d.checkpoint import load_segmenter
     from seg2d.config_io import load_config
     from seg2d.data import DataSource, collate
     from seg2d.dataset import PreparedImages
@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     images = PreparedImages(DataSource(args.data, args.version, "synthetic_train"), cfg, args.cache, progress=False)
     torch.manual_seed(0)
     models = [("initial weights", build_model(cfg).eval())]
-    models += [(path, load_checkpoint(path)[0]) for path in args.ckpt]
+    models += [(path, load_segmenter(path)[0]) for path in args.ckpt]
     cues = [("image (released: cos > 0.3)", True, False, "separate"),
             ("geometry (released: S_geo >= 0.5)", False, True, "separate"),
             ("image + geometry (paper: W > 0.3)", True, True, "combined")]

@@ -19,12 +19,12 @@ from pathlib import Path
 
 
 def _checkpoints(run: Path) -> list[tuple[int, Path]]:
-    from seg2d.checkpoint import load_payload
+    from seg2d.checkpoint import read_segmenter
 
     found = [(int(p.stem.split("_")[1]), p) for p in sorted((run / "snapshots").glob("model_*.pt"))]
     final = run / "model_final.pt"
     if final.is_file():
-        it = int(load_payload(final).get("iteration", 0))
+        it = read_segmenter(final).step
         if it not in {i for i, _ in found}:
             found.append((it, final))
     return sorted(found)
@@ -65,7 +65,7 @@ def main(argv=None) -> int:
     import torch
 
     from scenes.fileio import atomic_write_json
-    from seg2d.checkpoint import load_checkpoint
+    from seg2d.checkpoint import load_segmenter
     from seg2d.data import DataSource
     from seg2d.dataset import PreparedImages
     from seg2d.weak_eval import weak_metrics
@@ -80,7 +80,7 @@ def main(argv=None) -> int:
         for it, ckpt in _checkpoints(run):
             if it in done:
                 continue  # resumable: each point is computed once
-            model, cfg = load_checkpoint(ckpt)
+            model, cfg = load_segmenter(ckpt)
             items = PreparedImages(DataSource(args.data, args.version, args.holdout), cfg, args.cache, progress=False)
             row = {"iteration": it, "checkpoint": str(ckpt), **weak_metrics(model, list(items))}
             rows.append(row)

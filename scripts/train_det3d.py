@@ -17,13 +17,11 @@ import sys
 import time
 from pathlib import Path
 
-import torch
-
 from det3d.config import ConfigError, load_detector_config
-from det3d.distributed import init_distributed
 from det3d.pipeline import (DataSpec, evaluate_detector, load_model, summary_line, train_detector,
                             write_run_info)
 from scenes.errors import DataError
+from trainbase.distributed import cleanup, setup, training_device
 
 
 def main(argv=None) -> int:
@@ -48,12 +46,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     try:
         cfg = load_detector_config(args.config, args.set)
-        if args.device.startswith("cuda") and not torch.cuda.is_available():
-            raise ConfigError("--device", "cuda was asked for but torch sees no CUDA device")
-        dist_info = init_distributed(args.device)
-        device = f"cuda:{dist_info.local_rank}" if args.device.startswith("cuda") else "cpu"
-        if device.startswith("cuda"):
-            torch.cuda.set_device(device)
+        dist_info = setup(args.device)
+        device = str(training_device(args.device, dist_info))
         train = DataSpec(args.data, args.version, args.train_split, args.painted)
         t_train = time.perf_counter()
         result = train_detector(cfg, train, args.out, device, dist_info, args.resume, args.stop_after_epoch, args.gt_db,
@@ -75,8 +69,7 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     finally:
-        if torch.distributed.is_initialized():
-            torch.distributed.destroy_process_group()
+        cleanup()
     return 0
 
 

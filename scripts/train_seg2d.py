@@ -36,8 +36,8 @@ def continue_command(argv: list[str]) -> str:
 
 def report_stop(path: Path, total: int, argv: list[str]) -> None:
     """Say where a --max-steps run stopped and how to continue it."""
-    from seg2d.checkpoint import load_payload
-    done = int(load_payload(path).get("iteration", 0))
+    from seg2d.checkpoint import read_segmenter
+    done = read_segmenter(path).step
     print(f"stopped at iteration {done} of {total} (--max-steps); no model_final.pt yet. Checkpoint: {path}\n"
           f"continue with: {continue_command(argv)}")
 

@@ -21,10 +21,10 @@ from scenes import NuScenesReader
 from scenes.config import config_hash, to_dict
 from scenes.errors import DataError
 from scenes.fileio import atomic_path, atomic_write_json, read_json
+from trainbase.distributed import DistInfo, barrier
 
 from .config import Seg2DConfig
 from .data import DataSource, TrainImage, prepare_sample
-from .distributed import DistInfo, barrier
 
 __all__ = ["PreparedImages", "cache_root", "labels_key"]
 

@@ -18,7 +18,7 @@ from scenes.config import to_dict
 from scenes.fileio import atomic_write_json
 from scenes.masks import MaskIndex, masks_path
 
-from .checkpoint import load_checkpoint, load_payload
+from .checkpoint import read_segmenter, segmenter_from
 from .coco_eval import CocoAccumulator, encode_masks
 from .data import DataSource
 from .inference import Instances, SegmenterScoreSource
@@ -58,8 +58,8 @@ def evaluate(
     when ``out`` is given. ``every`` > 1 evaluates every n-th keyframe only (quick looks; reports say so).
     """
     t0 = time.perf_counter()
-    model, cfg = load_checkpoint(ckpt, device)
-    payload = load_payload(ckpt)
+    saved = read_segmenter(ckpt, device)
+    model, cfg = segmenter_from(saved, device)
     source = SegmenterScoreSource(model, input_scale=cfg.train.image_scale, batch_size=batch_size)
     gt_index = MaskIndex(masks_path(data.dataroot, data.version))
     frames = split_images(data, cfg.data.cameras, every)
@@ -84,8 +84,8 @@ def evaluate(
                                                     pred.classes.cpu()[keep], masks)))
     metrics = acc.evaluate()
     metrics.update({
-        "variant": cfg.variant, "seed": cfg.train.seed, "checkpoint": str(ckpt), "git_commit": payload.get("git_commit"),
-        "git_dirty": payload.get("git_dirty"),
+        "variant": cfg.variant, "seed": cfg.train.seed, "checkpoint": str(ckpt), "git_commit": saved.git_commit,
+        "git_dirty": saved.git_dirty,
         "data": to_dict(data), "every": every, "mask_threshold": MASK_THRESHOLD, "input_scale": cfg.train.image_scale,
         "eval_wall_s": round(time.perf_counter() - t0, 1),
     })

@@ -8,7 +8,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .distributed import reduce_mean as _reduce_mean
+from trainbase.distributed import reduce_mean as _reduce_mean
+
 from .fcos_losses import giou_loss, sigmoid_focal_loss
 from .fcos_targets import FCOSTargets, assign_targets, centerness_targets, level_size_ranges, make_locations
 from .layers import Scale, make_norm

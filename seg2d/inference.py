@@ -199,9 +199,9 @@ class SegmenterScoreSource:
         """``input_scale=None`` runs the model at the scale it was trained at (``train.image_scale``): the
         receptive fields and FCOS levels were learned at that object size, so full-resolution input shifts
         every object to a coarser level than it was trained on."""
-        from .checkpoint import load_checkpoint
+        from .checkpoint import load_segmenter
 
-        model, cfg = load_checkpoint(path, device)
+        model, cfg = load_segmenter(path, device)
         return cls(model, cfg.train.image_scale if input_scale is None else input_scale, batch_size)
 
     def _predictions(self, images: Sequence[np.ndarray]) -> Iterator[tuple[RawPrediction, np.ndarray]]:

@@ -16,11 +16,12 @@ from typing import Sequence
 import torch
 from torch import nn
 
+from trainbase.distributed import reduce_mean
+
 from .boxinst_losses import (
     box_bitmasks, color_similarity, dice_loss, pairwise_loss_map, pairwise_weights, projection_loss,
 )
 from .config import BoxInstConfig, GCRConfig, GTConfig, PLAConfig
-from .distributed import reduce_mean
 from .dynamic_mask_head import DynamicMaskHead
 from .fcos import FCOSOutputs
 from .fcos_targets import FCOSTargets

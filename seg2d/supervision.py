@@ -44,11 +44,11 @@ from scenes.config import config_hash
 from scenes.errors import DataError
 from scenes.fileio import atomic_path, atomic_write_json, read_json
 from scenes.masks import InstanceMask, MaskIndex, decode_mask, encode_mask, masks_path
+from trainbase.distributed import DistInfo, barrier
 
 from .config import GTConfig, Seg2DConfig
 from .data import TrainImage
 from .dataset import PreparedImages, cache_root
-from .distributed import DistInfo, barrier
 
 __all__ = [
     "GTSupervision",

@@ -24,11 +24,12 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from scenes.config import config_diff, to_dict
-from scenes.fileio import atomic_write_bytes, atomic_write_json
+from scenes.config import to_dict
+from scenes.fileio import atomic_write_json
+from trainbase import distributed
+from trainbase.resume import check_same_config, training_state, truncate_log
 
-from . import distributed
-from .checkpoint import load_payload, save_checkpoint
+from .checkpoint import read_segmenter, save_segmenter
 from .config import Seg2DConfig
 from .data import DataSource, collate
 from .dataset import PreparedImages
@@ -41,28 +42,6 @@ __all__ = ["CHECKPOINT", "FINAL", "train"]
 
 CHECKPOINT = "checkpoint_last.pt"
 FINAL = "model_final.pt"
-
-
-def _device(device: str, info: distributed.DistInfo) -> torch.device:
-    if device == "cuda":
-        if not torch.cuda.is_available():
-            raise RuntimeError("--device cuda: torch sees no CUDA device (is this the CPU build of torch?)")
-        return torch.device("cuda", info.local_rank)
-    return torch.device(device)
-
-
-def _rewrite_log(path: Path, upto: int) -> None:
-    """Keep the log lines of iterations <= upto (a resumed run rewrites what came after its checkpoint)."""
-    if not path.is_file():
-        return
-    lines = [ln for ln in path.read_text().splitlines() if ln.strip() and json.loads(ln)["iteration"] <= upto]
-    atomic_write_bytes(path, "".join(ln + "\n" for ln in lines).encode())
-
-
-def _check_same_config(saved: dict, cfg: Seg2DConfig, path: Path) -> None:
-    diff = config_diff(saved, cfg)
-    if diff:
-        raise ValueError(f"{path}: --resume with a different config (sections {diff} differ); use a new --out")
 
 
 def train(
@@ -88,7 +67,8 @@ def train(
     out = Path(out)
     info = distributed.setup(device)
     try:
-        return _train(cfg, data, out, info, resume, _device(device, info), cache_dir, progress, max_steps)
+        return _train(cfg, data, out, info, resume, distributed.training_device(device, info), cache_dir, progress,
+                      max_steps)
     finally:
         distributed.cleanup()
 
@@ -110,14 +90,14 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
     optimizer = build_optimizer(model, tc)
     start = 0
     if resume and ckpt.is_file():
-        payload = load_payload(ckpt, dev)
-        _check_same_config(payload["config"], cfg, ckpt)
-        model.load_state_dict(payload["state_dict"])
-        optimizer.load_state_dict(payload["optimizer"])
-        start = int(payload["iteration"])
+        saved = read_segmenter(ckpt, dev)
+        check_same_config(saved.config, cfg, ckpt)
+        model.load_state_dict(saved.model)
+        optimizer.load_state_dict(training_state(saved).optimizer)
+        start = saved.step
     if info.is_main:
         atomic_write_json(out / "config.json", to_dict(cfg), indent=1)
-        _rewrite_log(log_path, start)
+        truncate_log(log_path, "iteration", start)
     distributed.barrier()
     net = model
     if info.world_size > 1:
@@ -161,10 +141,10 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
             bar.update(1)
             if done % tc.checkpoint_interval == 0 or done == stop:
                 if info.is_main:
-                    save_checkpoint(ckpt, model, cfg, {"variant": cfg.variant}, optimizer, done)
+                    save_segmenter(ckpt, model, cfg, {"variant": cfg.variant}, optimizer, done)
                 distributed.barrier()
             if tc.snapshot_interval and done % tc.snapshot_interval == 0 and info.is_main:
-                save_checkpoint(out / "snapshots" / f"model_{done:06d}.pt", model, cfg, {"variant": cfg.variant},
+                save_segmenter(out / "snapshots" / f"model_{done:06d}.pt", model, cfg, {"variant": cfg.variant},
                                 iteration=done)
     finally:
         bar.close()
@@ -174,7 +154,7 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
     if stop < tc.iterations:
         return ckpt
     if info.is_main:
-        save_checkpoint(final, model, cfg, {"variant": cfg.variant}, iteration=tc.iterations)
+        save_segmenter(final, model, cfg, {"variant": cfg.variant}, iteration=tc.iterations)
         atomic_write_json(out / "train_summary.json", {
             "variant": cfg.variant, "uses_gt_masks": cfg.uses_gt_masks, "seed": tc.seed, "iterations": tc.iterations, "resumed_from": start,
             "wall_s_this_call": round(wall, 1), "images_per_s": round((stop - start) * tc.batch_size / max(wall, 1e-9), 3),

@@ -1,6 +1,8 @@
 """Each contract has one definition (issue 16), read from the package sources: the point and score-map
-layouts live in scenes.layout, provenance in scenes.provenance, ConfigError in scenes.config; scripts import
-the installed package; imports point one way (scenes below everything, painting never imports seg2d/torch)."""
+layouts live in scenes.layout, provenance in scenes.provenance, ConfigError in scenes.config, the training base
+(process group, checkpoint schema and loader, resume helpers) in trainbase; scripts import the installed
+package; imports point one way (scenes below everything, trainbase below seg2d and det3d, painting never
+imports seg2d/torch)."""
 import ast
 import re
 from pathlib import Path
@@ -9,7 +11,7 @@ import pytest
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
-PACKAGES = ("scenes", "seg2d", "painting", "det3d", "experiment")
+PACKAGES = ("scenes", "trainbase", "seg2d", "painting", "det3d", "experiment")
 LAYOUT = REPO / "scenes" / "layout.py"
 
 
@@ -27,9 +29,25 @@ def _definitions(name: str) -> list[str]:
     return found
 
 
-@pytest.mark.parametrize("name, home", [("git_commit", "scenes/provenance.py"), ("ConfigError", "scenes/config.py")])
+@pytest.mark.parametrize("name, home", [
+    ("git_commit", "scenes/provenance.py"), ("ConfigError", "scenes/config.py"),
+    ("DistInfo", "trainbase/distributed.py"), ("setup", "trainbase/distributed.py"),
+    ("reduce_mean", "trainbase/distributed.py"), ("global_sum", "trainbase/distributed.py"),
+    ("Checkpoint", "trainbase/checkpoint.py"),
+    ("load_checkpoint", "trainbase/checkpoint.py"), ("save_checkpoint", "trainbase/checkpoint.py"),
+    ("truncate_log", "trainbase/resume.py"), ("check_same_config", "trainbase/resume.py"),
+])
 def test_defined_once(name, home):
     assert _definitions(name) == [home]
+
+
+def test_checkpoints_and_process_groups_only_in_trainbase():
+    """torch.save of a checkpoint, init_process_group and the old log cutters live in trainbase alone
+    (torch.load stays legal for the pretrained-weight files seg2d's backbones read)."""
+    needles = ("torch.save(", "init_process_group", "def _truncate_log", "def _rewrite_log", "load_payload")
+    hits = [f"{p.relative_to(REPO)}: {n}" for p in _sources(*PACKAGES) + sorted((REPO / "scripts").glob("*.py"))
+            if p.parent.name != "trainbase" for n in needles if n in p.read_text()]
+    assert hits == []
 
 
 def test_no_commit_lookup_outside_scenes_provenance():
@@ -81,8 +99,8 @@ def _imports(path: Path) -> set[str]:
 
 
 # What each package may import of the project's own packages (Architecture: imports point downward only).
-ALLOWED = {"scenes": {"scenes"}, "painting": {"scenes", "painting"}, "seg2d": {"scenes", "seg2d"},
-           "det3d": {"scenes", "painting", "det3d"}}
+ALLOWED = {"scenes": {"scenes"}, "trainbase": {"scenes", "trainbase"}, "painting": {"scenes", "painting"},
+           "seg2d": {"scenes", "trainbase", "seg2d"}, "det3d": {"scenes", "trainbase", "painting", "det3d"}}
 
 
 @pytest.mark.parametrize("package", sorted(ALLOWED))

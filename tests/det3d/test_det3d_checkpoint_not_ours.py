@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from det3d.train import load_checkpoint
+from det3d.train import read_detector
 from scenes.errors import DataError
 
 from tests_common import CodePlant
@@ -15,7 +15,7 @@ def test_pickled_os_system_is_refused_naming_the_file(tmp_path):
     path, marker = tmp_path / "model.pt", tmp_path / "code-ran"
     torch.save({"format": 1, "model": CodePlant(marker)}, path)
     with pytest.raises(DataError) as e:
-        load_checkpoint(path)
+        read_detector(path)
     msg = str(e.value)
     assert e.value.path == str(path) and "det3d checkpoint" in msg and "posix.system" in msg
     assert "weights_only=False" not in msg and "weights_only` set to `False" not in msg
@@ -28,12 +28,14 @@ def test_torn_or_foreign_files_name_the_path(tmp_path, content):
     path = tmp_path / "model.pt"
     path.write_bytes(content)
     with pytest.raises(DataError, match="not a valid det3d checkpoint") as e:
-        load_checkpoint(path)
+        read_detector(path)
     assert e.value.path == str(path)
 
 
 def test_a_plain_payload_without_our_keys(tmp_path):
     path = tmp_path / "weights.pt"
     torch.save({"weight": torch.zeros(2)}, path)
-    with pytest.raises(DataError, match=r"lacks \['format', 'model', 'config'\]"):
-        load_checkpoint(path)
+    with pytest.raises(DataError, match=r"not a det3d checkpoint: it has none of the keys 'schema_version'.*"
+                                         r"its keys are \['weight'\]") as e:
+        read_detector(path)
+    assert e.value.path == str(path)

@@ -27,7 +27,7 @@ def _linked_copy(src: Path, dst: Path) -> Path:
 
 def test_truncated_jpeg_under_seg_is_an_error_naming_the_file(tiny_world_root, tmp_path, capsys):
     torch = pytest.importorskip("torch")
-    from seg2d.checkpoint import save_checkpoint
+    from seg2d.checkpoint import save_segmenter
     from seg2d.config import Seg2DConfig
     from seg2d.model import build_model
     root = _linked_copy(tiny_world_root, tmp_path / "tiny")
@@ -37,7 +37,7 @@ def test_truncated_jpeg_under_seg_is_an_error_naming_the_file(tiny_world_root, t
     cam.path.write_bytes(data[:3000])          # the case: the first 3,000 bytes of the JPEG
     torch.manual_seed(0)
     cfg = Seg2DConfig()
-    save_checkpoint(tmp_path / "seg.pt", build_model(cfg), cfg)
+    save_segmenter(tmp_path / "seg.pt", build_model(cfg), cfg)
     out = tmp_path / "store"
     rc = load_script("paint_dataset").main(["--data", str(root), "--version", VERSION, "--split", VAL_SPLIT, "--seg",
                          str(tmp_path / "seg.pt"), "--seg-input-scale", "0.25", "--shard", "0/3", "--out", str(out),

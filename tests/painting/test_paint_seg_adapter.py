@@ -27,13 +27,13 @@ def _script():
 
 def test_seg_checkpoint_paints_a_store(tiny_world_root, tmp_path, capsys):
     torch = pytest.importorskip("torch")
-    from seg2d.checkpoint import save_checkpoint
+    from seg2d.checkpoint import save_segmenter
     from seg2d.config import Seg2DConfig
     from seg2d.model import build_model
     torch.manual_seed(0)
     cfg = Seg2DConfig()
     ckpt = tmp_path / "seg.pt"
-    save_checkpoint(ckpt, build_model(cfg), cfg)
+    save_segmenter(ckpt, build_model(cfg), cfg)
     out = tmp_path / "store"
     rc = _script().main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT, "--seg", str(ckpt),
                          "--seg-input-scale", "0.25", "--shard", "0/3", "--out", str(out), "--quiet"])

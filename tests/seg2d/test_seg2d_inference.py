@@ -99,15 +99,15 @@ def test_the_protocol_module_does_not_import_torch():
 
 
 def test_checkpoint_round_trip(tmp_path):
-    from seg2d.checkpoint import load_checkpoint, save_checkpoint
+    from seg2d.checkpoint import load_segmenter, save_segmenter
 
     model = _accepting_model()
     cfg = tiny_config("lwsis", ("fcos.score_thresh=0.0", "fcos.max_detections=20"))
-    save_checkpoint(tmp_path / "seg.pt", model, cfg, {"iteration": 3})
+    save_segmenter(tmp_path / "seg.pt", model, cfg, {"iteration": 3})
     payload = torch.load(tmp_path / "seg.pt", weights_only=True)
     assert payload["config"]["variant"] == "lwsis" and payload["extra"] == {"iteration": 3}
     assert len(payload["git_commit"]) == 40 or payload["git_commit"] == "unknown"
-    loaded, cfg2 = load_checkpoint(tmp_path / "seg.pt")
+    loaded, cfg2 = load_segmenter(tmp_path / "seg.pt")
     assert cfg2 == cfg
     images, _, _, _ = scene()
     # by default a checkpoint runs at the input scale it was trained at

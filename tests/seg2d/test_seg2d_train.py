@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from seg2d.checkpoint import load_checkpoint, load_payload
+from seg2d.checkpoint import load_segmenter, read_segmenter
 from seg2d.data import DataSource
 from seg2d.schedule import batch_plan, lr_at
 from seg2d.train import CHECKPOINT, train
@@ -23,7 +23,7 @@ VERSION = "v1.0-synthetic"
 
 
 def _state(path):
-    return load_payload(path)["state_dict"]
+    return read_segmenter(path).model
 
 
 def _log(run: Path) -> list[dict]:
@@ -55,7 +55,7 @@ def test_resume_after_a_stop_gives_the_uninterrupted_result(seg2d_tiny_world, se
     src = DataSource(seg2d_tiny_world, VERSION, "synthetic_train")
     full = train(cfg, src, tmp_path / "full", cache_dir=seg2d_label_cache, progress=False)
     ckpt = train(cfg, src, tmp_path / "cut", cache_dir=seg2d_label_cache, progress=False, max_steps=2)
-    assert ckpt.name == CHECKPOINT and load_payload(ckpt)["iteration"] == 2
+    assert ckpt.name == CHECKPOINT and read_segmenter(ckpt).step == 2
     with pytest.raises(FileExistsError):
         train(cfg, src, tmp_path / "cut", cache_dir=seg2d_label_cache, progress=False)
     resumed = train(cfg, src, tmp_path / "cut", resume=True, cache_dir=seg2d_label_cache, progress=False)
@@ -74,13 +74,13 @@ def test_resume_after_a_stop_gives_the_uninterrupted_result(seg2d_tiny_world, se
               cache_dir=seg2d_label_cache, progress=False)
     # A checkpoint written before `gcr.pair_term` existed still resumes: the field takes its default.
     ckpt = tmp_path / "other2" / CHECKPOINT
-    payload = load_payload(ckpt)
+    payload = torch.load(ckpt, weights_only=True)
     del payload["config"]["gcr"]["pair_term"]
     torch.save(payload, ckpt)
     train(tiny_train_config("lwsis", ("train.lr=0.01",)), src, tmp_path / "other2", resume=True,
           cache_dir=seg2d_label_cache, progress=False, max_steps=1)
-    assert load_payload(ckpt)["iteration"] == 3
-    model, loaded = load_checkpoint(resumed)
+    assert read_segmenter(ckpt).step == 3
+    model, loaded = load_segmenter(resumed)
     assert loaded == cfg and not model.training
 
 
