@@ -15,12 +15,11 @@ import argparse
 import sys
 from pathlib import Path
 
+from det3d.eval.compare import summary_differences
 from det3d.eval.evaluate import evaluate_results_file, format_summary
 from det3d.eval.gt_loader import load_ground_truth
 from det3d.eval.results_json import ResultsFormatError
 from scenes.errors import DataError
-
-IGNORED = {"eval_time", "meta"}
 
 
 def devkit_summary(results: Path, dataroot: str, version: str, split: str, out: Path) -> dict:
@@ -32,29 +31,6 @@ def devkit_summary(results: Path, dataroot: str, version: str, split: str, out: 
     ev = DetectionEval(nusc, config_factory("detection_cvpr_2019"), str(results), split, str(out), verbose=False)
     metrics, _ = ev.evaluate()
     return metrics.serialize()
-
-
-def differences(ours, theirs, path: str = "", tol: float = 1e-9) -> list[str]:
-    """Where two summaries differ by more than ``tol`` (nan equals nan)."""
-    if isinstance(ours, dict) and isinstance(theirs, dict):
-        # thresholds are float keys in memory and strings once through JSON: compare them as strings
-        ours, theirs = {str(k): v for k, v in ours.items()}, {str(k): v for k, v in theirs.items()}
-        out = []
-        for k in sorted(set(ours) | set(theirs), key=str):
-            if k in IGNORED:
-                continue
-            if k not in ours or k not in theirs:
-                out.append(f"{path}{k}: present on one side only")
-            else:
-                out += differences(ours[k], theirs[k], f"{path}{k}.", tol)
-        return out
-    try:
-        a, b = float(ours), float(theirs)
-    except (TypeError, ValueError):
-        return [] if ours == theirs else [f"{path[:-1]}: {ours!r} != {theirs!r}"]
-    if a != a and b != b:
-        return []
-    return [] if abs(a - b) <= tol else [f"{path[:-1]}: ours {a!r}, devkit {b!r}"]
 
 
 def main(argv=None) -> int:
@@ -82,7 +58,7 @@ def main(argv=None) -> int:
             print("error: --devkit needs the nuScenes devkit (pip install --no-deps nuscenes-devkit==1.2.0)",
                   file=sys.stderr)
             return 2
-        diff = differences(summary, theirs)
+        diff = summary_differences(summary, theirs)
         if diff:
             print("devkit disagrees:\n  " + "\n  ".join(diff[:20]), file=sys.stderr)
             return 1

@@ -1,22 +1,20 @@
 """scripts/eval_det3d.py on a dataset in the nuScenes schema: our metric and the official devkit agree."""
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from det3d.eval.boxes import DetectionBoxes
+from det3d.eval.compare import summary_differences
 from det3d.eval.gt_loader import load_ground_truth
 from det3d.eval.results_json import make_meta, write_results
 
+from tests_common import load_script
+
 pytest.importorskip("nuscenes.eval.detection.evaluate")
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "eval_det3d.py"
-spec = importlib.util.spec_from_file_location("eval_det3d", SCRIPT)
-eval_det3d = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(eval_det3d)
+eval_det3d = load_script("eval_det3d")   # the CLI, called in process through its main(argv)
 
 
 def _noisy_predictions(gt, seed=0) -> DetectionBoxes:
@@ -45,8 +43,8 @@ def test_script_agrees_with_devkit(fixture_root, tmp_path):
 def test_differences_catch_a_changed_value():
     a = {"mean_ap": 0.5, "label_aps": {"car": {"0.5": 0.25}}, "eval_time": 1.0}
     b = {"mean_ap": 0.5, "label_aps": {"car": {"0.5": 0.25 + 1e-6}}, "eval_time": 9.0}
-    assert eval_det3d.differences(a, a) == [] and eval_det3d.differences(a, {**a, "eval_time": 3}) == []
-    assert eval_det3d.differences(a, b) == ["label_aps.car.0.5: ours 0.25, devkit 0.250001"]
+    assert summary_differences(a, a) == [] and summary_differences(a, {**a, "eval_time": 3}) == []
+    assert summary_differences(a, b) == ["label_aps.car.0.5: ours 0.25, devkit 0.250001"]
 
 
 def test_bad_results_file_exits_2_naming_the_file(fixture_root, tmp_path, capsys):

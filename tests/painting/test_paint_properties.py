@@ -1,9 +1,7 @@
 """Randomised properties of the paint op on random rigs and clouds (hypothesis)."""
 from __future__ import annotations
 
-import importlib.util
 import itertools
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,14 +11,10 @@ from hypothesis import strategies as st
 from painting.config import POLICIES, OcclusionConfig
 from painting.kernels import decode_half_kernel
 from painting.paint import focal_length_px, paint_detailed
+from painting.reference import reference_paint
 from painting.views import CameraView
 from scenes.errors import DataError
 from scenes.geometry import intrinsic_to_4x4, quaternion_to_matrix
-
-REPO = Path(__file__).resolve().parents[2]
-_spec = importlib.util.spec_from_file_location("bench_painting", REPO / "scripts" / "bench_painting.py")
-bench = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(bench)
 
 SETTINGS = settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -121,7 +115,7 @@ def test_kernel_matches_the_numpy_reference(scene, policy, occlusion):
     views, pts = scene
     occ = OcclusionConfig(enabled=occlusion)
     res = paint_detailed(pts, views, policy, occ)
-    ref = bench.reference_paint(pts, views, policy, occ)
+    ref = reference_paint(pts, views, policy, occ)
     counts = np.array([bin(b).count("1") for b in res.seen_by.tolist()], int)
     if policy == "mean" and (counts >= 3).any():   # the reference sums in camera order, the kernel in rank order
         np.testing.assert_allclose(res.painted, ref, rtol=0, atol=1e-6)
