@@ -74,6 +74,28 @@ class VoxelConfig:
         return tuple(int(round((self.point_range[a + 3] - self.point_range[a]) / self.voxel_size[a])) for a in range(3))
 
 
+VFE_KINDS = ("mean", "pointnet")
+
+
+@dataclass(frozen=True)
+class VFEConfig:
+    """How a voxel's points become its feature vector.
+
+    ``mean`` (CenterPoint's): the mean of every channel of the kept points, computed in the data pipeline.
+    ``pointnet`` (PointPillars' PFN): every kept point carries its channels (painted scores included) plus its
+    offsets to the voxel's point mean and to the voxel centre; per-point layers ``channels`` (linear, BN, ReLU)
+    are max-pooled per voxel, so the in-voxel height profile survives pooling instead of collapsing to a mean.
+    """
+
+    kind: str = "mean"
+    channels: tuple[int, ...] = (32,)
+
+    def __post_init__(self):
+        _require(self.kind in VFE_KINDS, "kind", f"must be one of {', '.join(VFE_KINDS)}, got {self.kind!r}")
+        _require(len(self.channels) >= 1 and all(c > 0 for c in self.channels), "channels",
+                 "needs at least one positive width")
+
+
 @dataclass(frozen=True)
 class BackboneConfig:
     """Sparse 3D encoder: a subm stem, then per stage a stride-2 sparse conv (stage i > 0) and ``blocks[i]``
@@ -201,6 +223,13 @@ class AugmentConfig:
     gt_sample_counts: dict[str, int] = field(default_factory=lambda: {
         "car": 2, "truck": 3, "construction_vehicle": 7, "bus": 4, "trailer": 6, "barrier": 2,
         "motorcycle": 6, "bicycle": 6, "pedestrian": 2, "traffic_cone": 2})
+    # Sizing to the database (0 = off, CenterPoint's behaviour): a class's count becomes
+    # min(gt_sample_counts, floor(gt_sample_instance_fraction * distinct instances in the database)), so a world
+    # with 3 distinct bicycles does not paste 6 per frame. gt_sample_max_repeats >= 1 draws distinct instances
+    # first (not entries: an instance seen in 20 keyframes is not 20x likelier) and pastes one instance at most
+    # that many times per frame, counting the frame's own objects; 0 draws database entries uniformly.
+    gt_sample_instance_fraction: float = 0.0
+    gt_sample_max_repeats: int = 0
     flip_x: bool = True
     flip_y: bool = True
     rotation: tuple[float, ...] = (-math.pi / 4, math.pi / 4)
@@ -212,6 +241,8 @@ class AugmentConfig:
         for name, n in self.gt_sample_counts.items():
             _require(name in DETECTION_CLASSES, "gt_sample_counts", f"unknown class {name!r}")
             _require(isinstance(n, int) and n >= 0, "gt_sample_counts", f"{name}: count must be an integer >= 0")
+        _require(0.0 <= self.gt_sample_instance_fraction <= 1.0, "gt_sample_instance_fraction", "must lie in [0, 1]")
+        _require(self.gt_sample_max_repeats >= 0, "gt_sample_max_repeats", "must be >= 0 (0: no cap)")
         _require(len(self.rotation) == 2 and self.rotation[0] <= self.rotation[1], "rotation", "needs [min, max]")
         _require(len(self.scale) == 2 and 0 < self.scale[0] <= self.scale[1], "scale", "needs [min, max] > 0")
         _require(self.translation_std >= 0 and self.db_min_points >= 1, "translation_std", "must be >= 0")
@@ -237,6 +268,9 @@ class TrainConfig:
     seed: int = 0
     num_workers: int = 1
     log_every: int = 10
+    # CBGS (Zhu et al. 2019, CenterPoint's nuScenes recipe): each epoch walks a fixed class-balanced list of
+    # training frames, the frames holding class c duplicated by (1/C) / (share of frames holding c)
+    cbgs: bool = False
 
     def __post_init__(self):
         _require(self.epochs >= 1, "epochs", "must be >= 1")
@@ -258,6 +292,7 @@ class DetectorConfig:
     decode: DecodeConfig = field(default_factory=DecodeConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
+    vfe: VFEConfig = field(default_factory=VFEConfig)
 
     def __post_init__(self):
         nx, ny, _ = self.voxel.grid_size

@@ -17,10 +17,11 @@ import torch.utils.data
 
 from det3d.augment import random_global_transform
 from det3d.config import DetectorConfig
-from det3d.gt_sampling import GTDatabase, sample_ground_truth
+from det3d.gt_sampling import GTDatabase, derived_sample_counts, sample_ground_truth
 from det3d.structures import DetExample
 from det3d.targets import encode_targets
 from det3d.voxelize import voxelize
+from scenes.classes import NUM_CLASSES
 from scenes.errors import DataError
 from scenes.layout import PAINTED_DIMS, RAW_DIMS
 from scenes.reader import NuScenesReader
@@ -64,6 +65,24 @@ def select_sweeps(points: np.ndarray, nsweeps: int) -> np.ndarray:
     return points[points[:, 4] <= lags[nsweeps - 1]]
 
 
+def instance_map(reader: NuScenesReader) -> dict[str, str]:
+    """sample_annotation token -> instance token, for every annotation of the dataset."""
+    return dict(zip(reader.index.ann_tokens, reader.index.ann_instance))
+
+
+def cbgs_order(frame_labels: list[np.ndarray], rng: np.random.Generator) -> np.ndarray:
+    """CBGS (Zhu et al. 2019; mmdet3d's CBGSDataset): per class c present in the split, the frames holding c,
+    drawn with replacement ``len(frames_c) * (1/C) / share_c`` times, share_c = len(frames_c) / sum_k
+    len(frames_k), C the number of classes present; concatenated in class order. Frame indices [M]."""
+    frames = [np.flatnonzero([np.any(lab == c) for lab in frame_labels]) for c in range(NUM_CLASSES)]
+    frames = [f for f in frames if len(f)]
+    if not frames:
+        return np.arange(len(frame_labels))
+    total = sum(len(f) for f in frames)
+    parts = [rng.choice(f, size=int(len(f) * (1.0 / len(frames)) / (len(f) / total)), replace=True) for f in frames]
+    return np.concatenate(parts).astype(np.int64)
+
+
 def training_boxes(boxes: Boxes3D) -> Boxes3D:
     """Drop boxes no sensor saw (CenterPoint trains on boxes with lidar + radar points > 0)."""
     known = (boxes.num_lidar_pts >= 0)
@@ -91,9 +110,21 @@ class DetectionDataset(torch.utils.data.Dataset):
             raise DataError(None, "augment.gt_sampling", "GT sampling is on but no database was given")
         self.reader, self.cfg, self.train, self.painted, self.gt_db, self.seed = reader, cfg, train, painted, gt_db, seed
         self.tokens = reader.sample_tokens
+        self.sample_counts = cfg.augment.sample_counts
+        self.instance_of: dict[str, str] = {}
+        if train and cfg.augment.gt_sampling:
+            self.sample_counts = derived_sample_counts(cfg.augment.sample_counts, gt_db,
+                                                       cfg.augment.gt_sample_instance_fraction)
+            if cfg.augment.gt_sample_max_repeats:
+                self.instance_of = instance_map(reader)
+        # the frames an epoch walks: the split in order, or its fixed CBGS resampling (drawn once per seed)
+        self.order = np.arange(len(self.tokens))
+        if train and cfg.train.cbgs:
+            labels = [training_boxes(reader.boxes(reader.index.sample_lookup[t])).labels for t in self.tokens]
+            self.order = cbgs_order(labels, np.random.default_rng([seed, 0x6B65]))
 
     def __len__(self) -> int:
-        return len(self.tokens)
+        return len(self.order)
 
     def load(self, i: int) -> tuple[str, np.ndarray, Boxes3D, np.ndarray]:
         """(token, points [N, C], boxes, lidar2global) of sample ``i`` of the split, unaugmented."""
@@ -111,9 +142,10 @@ class DetectionDataset(torch.utils.data.Dataset):
         return token, points, sample.boxes, sample.lidar2global
 
     def __getitem__(self, key) -> DetExample:
-        epoch, i = key if isinstance(key, tuple) else (0, key)
-        token, points, boxes, l2g = self.load(int(i))
-        return self.prepare(token, points, boxes, l2g, np.random.default_rng([self.seed, int(epoch), int(i)]))
+        epoch, j = key if isinstance(key, tuple) else (0, key)
+        token, points, boxes, l2g = self.load(int(self.order[int(j)]))
+        # keyed on the position j, not the frame: a frame CBGS repeats gets its own augmentation each time
+        return self.prepare(token, points, boxes, l2g, np.random.default_rng([self.seed, int(epoch), int(j)]))
 
     def prepare(self, token: str, points: np.ndarray, boxes: Boxes3D, lidar2global: np.ndarray,
                 rng: np.random.Generator) -> DetExample:
@@ -121,7 +153,9 @@ class DetectionDataset(torch.utils.data.Dataset):
         if self.train:
             boxes = training_boxes(boxes)
             if cfg.augment.gt_sampling:
-                points, boxes = sample_ground_truth(points, boxes, self.gt_db, cfg.augment.sample_counts, rng)
+                present = [self.instance_of.get(t, "") for t in boxes.tokens] if self.instance_of else ()
+                points, boxes = sample_ground_truth(points, boxes, self.gt_db, self.sample_counts, rng,
+                                                    cfg.augment.gt_sample_max_repeats, present)
             points, boxes = random_global_transform(points, boxes, cfg.augment, rng, cfg.augment.shuffle_points)
             pr = vc.point_range
             inside = ((boxes.centers[:, 0] >= pr[0]) & (boxes.centers[:, 0] < pr[3]) &
@@ -130,7 +164,7 @@ class DetectionDataset(torch.utils.data.Dataset):
         feats = np.array(points, dtype=np.float32, copy=True)
         feats[:, 3] *= cfg.points.intensity_scale
         vox = voxelize(feats, vc.point_range, vc.voxel_size, vc.max_points_per_voxel,
-                       vc.max_voxels_train if self.train else vc.max_voxels_eval)
+                       vc.max_voxels_train if self.train else vc.max_voxels_eval, with_points=cfg.vfe.kind == "pointnet")
         targets = encode_targets(boxes, cfg) if self.train else None
         return DetExample(token=token, voxels=vox, targets=targets, boxes=boxes, lidar2global=lidar2global,
                           num_points=len(points))

@@ -21,14 +21,15 @@ import yaml
 from tqdm import tqdm
 
 from det3d.config import DetectorConfig, config_to_dict
-from det3d.dataset import DetectionDataset, PaintedSource, input_config, training_boxes
+from det3d.dataset import DetectionDataset, PaintedSource, input_config, instance_map, training_boxes
 from det3d.eval import evaluate
 from det3d.eval.gt_loader import load_ground_truth
 from det3d.export import write_predictions
-from det3d.gt_sampling import GTDatabase, build_database
+from det3d.gt_sampling import DB_FORMAT, GTDatabase, build_database
 from det3d.inference import predict
 from det3d.model import CenterPoint
 from det3d.train import fit, read_detector, save_detector
+from scenes.classes import DETECTION_CLASSES
 from scenes.config import config_hash
 from scenes.errors import DataError
 from scenes.fileio import atomic_write_bytes, atomic_write_json
@@ -45,6 +46,11 @@ class DataSpec:
     version: str
     split: str
     painted: str | None = None
+
+
+def split_label(split: str) -> str:
+    """A split's name in output file names: a split file (``.json``) by its stem, a named split as is."""
+    return Path(split).stem if split.endswith(".json") else split
 
 
 def cpu_threads(num_workers: int, local_world_size: int = 1) -> int:
@@ -91,7 +97,7 @@ def prepare_gt_database(cfg: DetectorConfig, reader: NuScenesReader, painted: Pa
     fingerprint = {"dataroot": str(Path(spec.dataroot).resolve()), "version": spec.version, "split": spec.split,
                    "painted": str(Path(spec.painted).resolve()) if spec.painted else None,
                    "nsweeps": cfg.points.nsweeps, "channels": cfg.points.channels,
-                   "min_points": cfg.augment.db_min_points}
+                   "min_points": cfg.augment.db_min_points, "format": DB_FORMAT}
     key = config_hash(fingerprint)
     if dist_info.is_main:
         meta = GTDatabase.read_meta(folder)
@@ -102,7 +108,9 @@ def prepare_gt_database(cfg: DetectorConfig, reader: NuScenesReader, painted: Pa
                 for i in tqdm(range(len(plain)), desc="det3d GT database", disable=None, dynamic_ncols=True, leave=False):
                     token, points, boxes, _ = plain.load(i)
                     yield token, points, training_boxes(boxes)
-            build_database(samples(), cfg.augment.db_min_points).save(folder, {"key": key, **fingerprint})
+            db = build_database(samples(), cfg.augment.db_min_points, instance_map(reader))
+            db.save(folder, {"key": key, **fingerprint,
+                             "distinct_instances": dict(zip(DETECTION_CLASSES, db.distinct_instances().tolist()))})
     else:
         # poll instead of a collective: building trainval's database outlasts the process group's timeout
         while (GTDatabase.read_meta(folder) or {}).get("key") != key:
@@ -133,6 +141,12 @@ def train_detector(cfg: DetectorConfig, train: DataSpec, out: str | Path, device
     if dist_info.is_main:
         atomic_write_bytes(out / "config.yaml", yaml.safe_dump(config_to_dict(cfg), sort_keys=False).encode())
     dataset = DetectionDataset(reader, cfg, train=True, painted=painted, gt_db=db, seed=cfg.train.seed)
+    if dist_info.is_main:   # what the sampling settings came to on this world (GT-sampling counts, CBGS length)
+        atomic_write_json(out / "sampling.json", {
+            "frames": len(reader.sample_tokens), "epoch_length": len(dataset),
+            "gt_sample_counts": dict(zip(DETECTION_CLASSES, dataset.sample_counts)),
+            "distinct_instances": None if db is None else dict(zip(DETECTION_CLASSES, db.distinct_instances().tolist()))},
+            indent=1)
     result = fit(cfg, dataset, out, device, dist_info, resume, stop_after_epoch, commit)
     if result.finished and dist_info.is_main:
         save_detector(out / "model.pt", result.model, cfg, result.epochs_done, result.steps, commit,
@@ -162,11 +176,12 @@ def evaluate_detector(model: CenterPoint, spec: DataSpec, out: str | Path, devic
     preds = predict(model, DetectionDataset(reader, cfg, train=False, painted=painted), device,
                     num_workers=num_workers, progress=progress)
     infer_s = time.perf_counter() - t0
-    boxes = write_predictions(out / f"results_{spec.split}.json", preds, reader.sample_tokens, cfg.points.painted)
+    label = split_label(spec.split)
+    boxes = write_predictions(out / f"results_{label}.json", preds, reader.sample_tokens, cfg.points.painted)
     metrics = evaluate(load_ground_truth(spec.dataroot, spec.version, spec.split), boxes)
     summary = metrics.summary(None)
     summary["inference_ms_per_frame"] = 1000.0 * infer_s / max(1, len(preds))
-    atomic_write_json(out / f"metrics_{spec.split}.json", summary, indent=2)
+    atomic_write_json(out / f"metrics_{label}.json", summary, indent=2)
     return summary
 
 
@@ -182,4 +197,4 @@ def summary_line(summary: dict[str, Any]) -> str:
 
 
 __all__ = ["DataSpec", "train_detector", "evaluate_detector", "load_model", "write_run_info", "summary_line",
-           "open_reader", "open_painted", "prepare_gt_database", "cpu_threads"]
+           "open_reader", "open_painted", "prepare_gt_database", "cpu_threads", "split_label"]

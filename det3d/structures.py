@@ -48,7 +48,8 @@ class BatchTargets:
 
 @dataclass(frozen=True)
 class DetBatch:
-    """A collated batch. features [V, C] float32; coords [V, 4] int32 (batch, z, y, x)."""
+    """A collated batch. features [V, C] float32; coords [V, 4] int32 (batch, z, y, x); for the pointnet VFE
+    point_features [P, C + 6] and point_voxel [P] int64 (an index into the batch's V voxels), else None."""
 
     features: torch.Tensor
     coords: torch.Tensor
@@ -57,10 +58,19 @@ class DetBatch:
     tokens: tuple[str, ...]
     boxes: tuple[Boxes3D, ...]
     lidar2global: tuple[np.ndarray, ...]
+    point_features: torch.Tensor | None = None
+    point_voxel: torch.Tensor | None = None
+
+    @property
+    def inputs(self) -> tuple:
+        """The network's positional inputs: ``model(*batch.inputs)``."""
+        return self.features, self.coords, self.batch_size, self.point_features, self.point_voxel
 
     def to(self, device) -> "DetBatch":
-        return replace(self, features=self.features.to(device, non_blocking=True),
-                       coords=self.coords.to(device, non_blocking=True),
+        def move(t):
+            return None if t is None else t.to(device, non_blocking=True)
+        return replace(self, features=move(self.features), coords=move(self.coords),
+                       point_features=move(self.point_features), point_voxel=move(self.point_voxel),
                        targets=None if self.targets is None else [t.to(device) for t in self.targets])
 
 
@@ -83,8 +93,13 @@ def collate(examples: list[DetExample]) -> DetBatch:
             per = [e.targets[t] for e in examples]
             targets.append(BatchTargets(**{f.name: torch.from_numpy(np.stack([getattr(p, f.name) for p in per]))
                                            for f in fields(TaskTargets)}))
+    pf = pv = None
+    if examples and examples[0].voxels.point_features is not None:
+        starts = np.cumsum([0] + [len(e.voxels) for e in examples[:-1]])   # each cloud's first voxel in the batch
+        pf = torch.from_numpy(np.concatenate([e.voxels.point_features for e in examples]))
+        pv = torch.from_numpy(np.concatenate([e.voxels.point_voxel + s for e, s in zip(examples, starts)]))
     return DetBatch(
         features=torch.from_numpy(np.concatenate([e.voxels.features for e in examples])),
         coords=torch.from_numpy(np.concatenate(coords)), batch_size=len(examples), targets=targets,
         tokens=tuple(e.token for e in examples), boxes=tuple(e.boxes for e in examples),
-        lidar2global=tuple(e.lidar2global for e in examples))
+        lidar2global=tuple(e.lidar2global for e in examples), point_features=pf, point_voxel=pv)

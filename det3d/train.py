@@ -105,7 +105,7 @@ def fit(cfg: DetectorConfig, dataset: DetectionDataset, out_dir: str | Path, dev
                        dynamic_ncols=True, leave=False)
             for batch in bar:
                 batch = batch.to(device)
-                preds = net(batch.features, batch.coords, batch.batch_size)
+                preds = net(*batch.inputs)
                 losses = model.head.loss(preds, batch.targets)
                 opt.zero_grad(set_to_none=True)
                 losses["loss"].backward()

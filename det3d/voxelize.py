@@ -1,4 +1,5 @@
-"""Hard voxelization and the mean voxel feature encoder (VFE), one O(N) numba pass.
+"""Hard voxelization and the mean voxel feature encoder (VFE), one O(N) numba pass; the decorated points
+of the learned (pointnet) VFE.
 
 Semantics are those of the usual hard voxelizer (SECOND/mmdet3d): points are visited in input order;
 a voxel is created by its first point, voxels beyond ``max_voxels`` (in order of creation) are never
@@ -20,11 +21,16 @@ import numpy as np
 @dataclass(frozen=True)
 class Voxels:
     """One cloud's voxels. ``coords`` [V, 3] int32 (z, y, x) grid cells, spconv's order;
-    ``features`` [V, C] float32 mean of the kept points; ``num_points`` [V] kept points per voxel."""
+    ``features`` [V, C] float32 mean of the kept points; ``num_points`` [V] kept points per voxel.
+    For the learned (pointnet) VFE also the kept points: ``point_features`` [P, C + 6] float32 (the point's
+    channels, its x, y, z offsets to the voxel's point mean, then to the voxel centre) and ``point_voxel`` [P]
+    int64, the voxel each belongs to; None for the mean VFE."""
 
     coords: np.ndarray
     features: np.ndarray
     num_points: np.ndarray
+    point_features: np.ndarray | None = None
+    point_voxel: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.coords)
@@ -83,7 +89,31 @@ def assign_voxels(points: np.ndarray, point_range, voxel_size, max_points: int, 
     return voxel_of_point, coords[:nv], sums[:nv], counts[:nv]
 
 
-def voxelize(features: np.ndarray, point_range, voxel_size, max_points: int, max_voxels: int) -> Voxels:
-    """Voxelize a cloud whose first three columns are x, y, z; every column is averaged (mean VFE)."""
-    _, coords, sums, counts = assign_voxels(features, point_range, voxel_size, max_points, max_voxels)
-    return Voxels(coords=coords, features=(sums / counts[:, None]).astype(np.float32), num_points=counts)
+def voxelize(features: np.ndarray, point_range, voxel_size, max_points: int, max_voxels: int,
+             with_points: bool = False) -> Voxels:
+    """Voxelize a cloud whose first three columns are x, y, z; every column is averaged (mean VFE).
+    ``with_points`` also returns the kept points' features for the pointnet VFE (:func:`point_features`)."""
+    vop, coords, sums, counts = assign_voxels(features, point_range, voxel_size, max_points, max_voxels)
+    means = sums / counts[:, None]
+    vox = Voxels(coords=coords, features=means.astype(np.float32), num_points=counts)
+    if not with_points:
+        return vox
+    pf, pv = point_features(features, vop, coords, means, point_range, voxel_size)
+    return Voxels(coords=coords, features=vox.features, num_points=counts, point_features=pf, point_voxel=pv)
+
+
+def point_features(points: np.ndarray, voxel_of_point: np.ndarray, coords: np.ndarray, means: np.ndarray,
+                   point_range, voxel_size) -> tuple[np.ndarray, np.ndarray]:
+    """PointPillars' decorated points, for every kept point (``voxel_of_point >= 0``), sorted by voxel (stable,
+    so in input order within a voxel; the pointnet VFE pools contiguous segments):
+    [channels..., x - mean_x, y - mean_y, z - mean_z, x - centre_x, y - centre_y, z - centre_z] and its voxel.
+    The offsets are what lets a max over points see where in the voxel (how high) each point lies."""
+    kept = np.flatnonzero(voxel_of_point >= 0)
+    kept = kept[np.argsort(voxel_of_point[kept], kind="stable")]
+    v = voxel_of_point[kept]
+    xyz = points[kept, :3].astype(np.float64)
+    lo, vs = np.asarray(point_range[:3], np.float64), np.asarray(voxel_size, np.float64)
+    centres = (coords[v][:, ::-1].astype(np.float64) + 0.5) * vs + lo       # coords are (z, y, x)
+    feats = np.concatenate([points[kept], (xyz - means[v, :3]).astype(np.float32),
+                            (xyz - centres).astype(np.float32)], axis=1)
+    return np.ascontiguousarray(feats, dtype=np.float32), v.astype(np.int64)

@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from det3d.config import load_detector_config
-from det3d.dataset import DetectionDataset, EpochBatchSampler, input_config, training_boxes
+from det3d.dataset import DetectionDataset, EpochBatchSampler, input_config, instance_map, training_boxes
 from det3d.gt_sampling import build_database
 from det3d.model import CenterPoint
 from det3d.pipeline import DataSpec, cpu_threads, open_painted, open_reader
@@ -121,8 +121,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     raw = [plain.load(i % len(reader)) for i in range(n)]
     load_ms = 1000 * (time.perf_counter() - t0) / n
-    db = build_database(((t, p, training_boxes(b)) for t, p, b, _ in raw[:len(reader)]), cfg.augment.db_min_points) \
-        if cfg.augment.gt_sampling else None
+    db = build_database(((t, p, training_boxes(b)) for t, p, b, _ in raw[:len(reader)]), cfg.augment.db_min_points,
+                        instance_map(reader)) if cfg.augment.gt_sampling else None
     ds = DetectionDataset(reader, cfg, train=True, painted=painted, gt_db=db, seed=0)
     t0 = time.perf_counter()
     examples = [ds[(i // len(reader), i % len(reader))] for i in range(n)]
@@ -173,7 +173,7 @@ def main(argv=None) -> int:
     with torch.no_grad():
         model.predict(frames[0])
         infer_s = timed(lambda: [model.predict(f) for f in frames], 2)[0] / len(frames)
-        net_s = timed(lambda: [model(f.features, f.coords, 1) for f in frames], 2)[0] / len(frames)
+        net_s = timed(lambda: [model(*f.inputs) for f in frames], 2)[0] / len(frames)
     prep_s = timed(lambda: [evald[i % len(reader)] for i in range(len(frames))], 2)[0] / len(frames)
     epochs = load_detector_config(args.config, args.set).train.epochs
     projected = epochs * args.train_samples / loader_sps + args.val_samples * (infer_s + prep_s)

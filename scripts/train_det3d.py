@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from det3d.config import ConfigError, load_detector_config
-from det3d.pipeline import (DataSpec, evaluate_detector, load_model, summary_line, train_detector,
+from det3d.pipeline import (DataSpec, evaluate_detector, load_model, split_label, summary_line, train_detector,
                             write_run_info)
 from scenes.errors import DataError
 from trainbase.distributed import cleanup, setup, training_device
@@ -39,6 +39,9 @@ def main(argv=None) -> int:
     ap.add_argument("--stop-after-epoch", type=int, help="stop (checkpointed) after this many epochs")
     ap.add_argument("--gt-db", help="GT-sampling database folder (default OUT/gt_database; built when stale)")
     ap.add_argument("--no-eval", action="store_true", help="skip the val-split evaluation")
+    ap.add_argument("--eval-also", action="append", default=[], metavar="SPLIT",
+                    help="also evaluate on this split (name or split file), e.g. the training split to see underfitting "
+                         "or held-out training scenes to choose settings; writes metrics_<split>.json (repeatable)")
     ap.add_argument("--threads", type=int, help="torch CPU threads per process (default: cores left after the "
                                                 "data workers, det3d.pipeline.cpu_threads)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
@@ -63,6 +66,15 @@ def main(argv=None) -> int:
             info.update(eval_wall_s=round(time.perf_counter() - t1, 2), mean_ap=summary["mean_ap"],
                         nd_score=summary["nd_score"])
             print(f"{args.val_split}: {summary_line(summary)}")
+        if dist_info.is_main and result.finished:
+            extra = {}
+            for split in args.eval_also:   # same store root as training: the training store covers these splits
+                spec = DataSpec(args.data, args.version, split, args.painted)
+                s = evaluate_detector(load_model(Path(args.out) / "model.pt", device), spec, args.out, device)
+                extra[split_label(split)] = {"mean_ap": s["mean_ap"], "nd_score": s["nd_score"]}
+                print(f"{split}: {summary_line(s)}")
+            if extra:
+                info["also_evaluated"] = extra
         if dist_info.is_main:
             write_run_info(args.out, {**info, "wall_s": round(time.perf_counter() - t0, 2)})
     except (DataError, ConfigError) as e:

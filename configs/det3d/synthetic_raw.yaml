@@ -1,23 +1,27 @@
 # The benchmark-world detector, for the raw and the painted rows alike: points.channels comes from the input
 # (the raw layout, or with --painted DIR the painted store's manifest; det3d.dataset.input_config).
 # synthetic_painted.yaml is the older painted copy (explicit points.channels), kept for the configs that name it.
-# Sized for CPU: one benchmark-world run (~450 train keyframes, 10 sweeps) must fit in 12 min on 2 cores
-# (docs/BENCHMARKS.md, det3d section): pillar-ish 0.25 m voxels in +-50 m, a light sparse stack to
-# stride 4 (1 m BEV cells), a light neck (32/64 channels) and a 1x1 fused head conv.
+# Where and why this differs from CenterPoint's nuScenes VoxelNet (nuscenes_raw.yaml keeps the paper's): sized for
+# the 2-core CPU budget (docs/BENCHMARKS.md, det3d section), 0.25 x 0.25 x 0.5 m voxels in +-50 m (not 0.075 x
+# 0.075 x 0.2 in +-54 m; 0.5 m z cells keep the height profile that the old 8 m pillar collapsed, issue 13), a light
+# sparse stack to stride 4 (1 m BEV cells), a light neck (32/64 channels), a 1x1 fused head conv, and GT sampling
+# sized to the world's distinct instances (this world has a handful of bicycles, not nuScenes' hundreds).
 name: synthetic_raw
 points:
   nsweeps: 10
 voxel:
   point_range: [-50.0, -50.0, -5.0, 50.0, 50.0, 3.0]
-  voxel_size: [0.25, 0.25, 8.0]
+  voxel_size: [0.25, 0.25, 0.5]
   max_points_per_voxel: 1000     # effectively dynamic voxelization: the mean of every point, no shuffle needed
   max_voxels_train: 60000
   max_voxels_eval: 60000
+vfe:
+  kind: mean
 backbone:
   channels: [16, 32, 64]
   blocks: [0, 1, 1]          # stem only at full resolution: the 0.25 m level is the costliest
   residual: false
-  z_kernel: 1
+  z_kernel: 3
   out_channels: 64
 neck:
   layer_nums: [0, 2]
@@ -36,6 +40,8 @@ decode:
 augment:
   gt_sampling: true
   db_min_points: 5
+  gt_sample_instance_fraction: 0.5   # at most half a class's distinct instances per frame
+  gt_sample_max_repeats: 1           # and each of them once (its own frame's copy counts)
   flip_x: true
   flip_y: true
   rotation: [-0.7853981633974483, 0.7853981633974483]

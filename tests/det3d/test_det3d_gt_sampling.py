@@ -92,7 +92,8 @@ def test_a_colliding_candidate_is_rejected():
     own = np.flatnonzero(db.source_tokens == tok)
     assert len(own) >= 5
     only_own = GTDatabase(points=db.object_points(own), offsets=np.r_[0, np.cumsum(np.diff(db.offsets)[own])],
-                          boxes=db.boxes[own], source_tokens=db.source_tokens[own])
+                          boxes=db.boxes[own], source_tokens=db.source_tokens[own],
+                          instance_tokens=db.instance_tokens[own])
     out_pts, out_boxes = sample_ground_truth(pts, boxes, only_own, (20,) * 10, rng)
     assert len(out_boxes) == len(boxes)
     np.testing.assert_array_equal(out_pts, pts)
