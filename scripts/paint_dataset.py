@@ -5,7 +5,8 @@
         [--nsweeps 10] [--min-distance 1.0] [--workers K] [--shard i/n] [--config configs/painting/default.yaml]
         [--set occlusion.enabled=true] [--preview PNG [--preview-token TOKEN]]
 
-Score sources: --seg a seg2d checkpoint (seg2d.inference.SegmenterScoreSource, torch); --oracle the ground-truth
+Score sources: --seg a seg2d checkpoint (seg2d.paint_source.SegmenterPaintSource, torch; --seg-min-score paints only
+instances scoring at least that); --oracle the ground-truth
 masks DATAROOT/VERSION/instance_masks.json (the "oracle painting" row only); --scores a score-map directory
 (painting.sources: DIR/score_maps.json + DIR/<camera sample_data token>.npy float16 (11, h, w)).
 --data may also be a folder holding one exported keyframe (sample.json, as tests/data/nuscenes_sample);
@@ -22,41 +23,14 @@ import functools
 import json
 import sys
 from pathlib import Path
-from typing import Any, Mapping
-
-import numpy as np
 
 from painting.config import ConfigError, load_paint_config
 from painting.job import SAMPLE_JSON, DatasetSpec, PaintJob, run_job
-from painting.sources import DirectorySource, OracleSource, file_sha256
+from painting.sources import DirectorySource, OracleSource
 from scenes.errors import DataError
-from scenes.structures import Sample
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = REPO / "configs" / "painting" / "default.yaml"
-
-
-class Seg2DSource:
-    """painting's ScoreSource over seg2d's image-based ScoreMapSource (seg2d.score_source): this adapter lives
-    in scripts/ because painting must not import seg2d or torch."""
-
-    def __init__(self, checkpoint: str | Path, input_scale: float | None = None, device: str = "cpu"):
-        from seg2d.inference import SegmenterScoreSource
-        self.checkpoint = Path(checkpoint)
-        if not self.checkpoint.is_file():
-            raise DataError(self.checkpoint, "--seg", "checkpoint not found")
-        self.seg = SegmenterScoreSource.from_checkpoint(self.checkpoint, input_scale=input_scale, device=device)
-        self.input_scale = self.seg.input_scale
-        self._sha = file_sha256(self.checkpoint)
-
-    def describe(self) -> dict[str, Any]:
-        return {"kind": "seg2d", "checkpoint": str(self.checkpoint.resolve()), "checkpoint_sha256": self._sha,
-                "input_scale": self.input_scale}
-
-    def score_maps(self, sample: Sample) -> Mapping[str, np.ndarray]:
-        names = list(sample.cameras)
-        maps = self.seg.score_maps([sample.cameras[n].image for n in names])
-        return dict(zip(names, maps))
 
 
 def parse_shard(text: str) -> tuple[int, int]:
@@ -109,6 +83,8 @@ def main(argv=None) -> int:
     ap.add_argument("--oracle-stride", type=int, default=1, help="oracle score-map stride (1: full resolution)")
     ap.add_argument("--seg-input-scale", type=float, default=None,
                     help="seg2d input resize factor (default: the checkpoint's train.image_scale)")
+    ap.add_argument("--seg-min-score", type=float, default=0.0,
+                    help="paint only seg2d instances scoring at least this (default 0: all it detects)")
     ap.add_argument("--device", default="cpu", help="seg2d device (cpu or cuda)")
     ap.add_argument("--preview", metavar="PNG", help="write a PNG overlay of one painted sample")
     ap.add_argument("--preview-token", help="sample token to preview (default: the split's first)")
@@ -125,7 +101,10 @@ def main(argv=None) -> int:
             spec = DatasetSpec(str(data), args.version, args.split, args.nsweeps, args.min_distance)
         cfg = load_paint_config(args.config, args.set)
         if args.seg:
-            factory = functools.partial(Seg2DSource, args.seg, args.seg_input_scale, args.device)
+            from seg2d.paint_source import SegmenterPaintSource
+
+            factory = functools.partial(SegmenterPaintSource, args.seg, args.seg_input_scale, args.device,
+                                        args.seg_min_score)
         elif args.oracle:
             if spec.version == SAMPLE_JSON:
                 raise DataError(data, "--oracle", "an exported keyframe has no instance masks")

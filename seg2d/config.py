@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from scenes.classes import NUM_CLASSES
 from scenes.config import ConfigError, require
 
+from .loss_config import ALL_VARIANTS, REFERENCE_VARIANTS, VARIANTS, LossConfig
 from .train_config import DataConfig, TrainConfig
 
 __all__ = [
@@ -28,29 +29,11 @@ __all__ = [
     "FPNConfig",
     "GCRConfig",
     "GTConfig",
+    "LossConfig",
     "PLAConfig",
     "Seg2DConfig",
     "TrainConfig",
 ]
-
-# The ablation of LWSIS Table 4, in its order.
-VARIANTS = (
-    "boxinst",
-    "boxinst_pla",
-    "boxinst_gcr_img",
-    "boxinst_gcr_geo",
-    "boxinst_pla_gcr_img",
-    "lwsis",
-)
-
-# The labelled reference rows of LWSIS Table 1. They read GROUND-TRUTH MASKS (only through
-# seg2d.supervision), so they are ceilings / other annotation budgets, not weak results:
-# condinst_full: CondInst's dice loss against each box's GT mask (full mask supervision);
-# pointsup: PointSup, 10 GT-labelled points per box (point annotations);
-# lwsis_pointsup: PointSup + PLA + GCR (image and geometry), LWSIS's LiDAR losses on top.
-REFERENCE_VARIANTS = ("condinst_full", "pointsup", "lwsis_pointsup")
-ALL_VARIANTS = VARIANTS + REFERENCE_VARIANTS
-
 
 _require = require
 
@@ -308,7 +291,7 @@ class ComputeConfig:
 
 @dataclass(frozen=True)
 class Seg2DConfig:
-    variant: str = "lwsis"
+    variant: str = "lwsis"   # a label; its preset fills the loss switches left out (seg2d.loss_config)
     num_classes: int = NUM_CLASSES   # scenes.classes; kept as a key so existing YAMLs and checkpoints load
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     fpn: FPNConfig = field(default_factory=FPNConfig)
@@ -318,14 +301,15 @@ class Seg2DConfig:
     pla: PLAConfig = field(default_factory=PLAConfig)
     gcr: GCRConfig = field(default_factory=GCRConfig)
     gt: GTConfig = field(default_factory=GTConfig)  # reference variants only
+    losses: LossConfig = field(default_factory=LossConfig)
     compute: ComputeConfig = field(default_factory=ComputeConfig)
     # How to train and which weak labels to build (seg2d.train_config); inference ignores both.
     train: TrainConfig = field(default_factory=TrainConfig)
     data: DataConfig = field(default_factory=DataConfig)
 
     def __post_init__(self) -> None:
-        _require(self.variant in ALL_VARIANTS, "variant",
-                 f"must be one of {', '.join(ALL_VARIANTS)}; got {self.variant!r}")
+        # Frozen, yet resolved here once: every reader (and to_dict, hence checkpoints) sees the switches.
+        object.__setattr__(self, "losses", self.losses.resolved(self.variant))
         _require(self.num_classes == NUM_CLASSES, "num_classes",
                  f"must be {NUM_CLASSES}, the detection classes of scenes.classes; got {self.num_classes}")
         n_levels = len(self.fpn.strides)
@@ -342,30 +326,30 @@ class Seg2DConfig:
 
     @property
     def use_pla(self) -> bool:
-        return self.variant in ("boxinst_pla", "boxinst_pla_gcr_img", "lwsis", "lwsis_pointsup")
+        return bool(self.losses.pla)
 
     @property
     def use_gcr(self) -> bool:
-        return self.variant in ("boxinst_gcr_img", "boxinst_gcr_geo", "boxinst_pla_gcr_img", "lwsis", "lwsis_pointsup")
+        return self.losses.use_gcr
 
     @property
     def gcr_use_img(self) -> bool:
-        return self.variant in ("boxinst_gcr_img", "boxinst_pla_gcr_img", "lwsis", "lwsis_pointsup")
+        return self.losses.gcr_use_img
 
     @property
     def gcr_use_geo(self) -> bool:
-        return self.variant in ("boxinst_gcr_geo", "lwsis", "lwsis_pointsup")
+        return self.losses.gcr_use_geo
 
     @property
     def uses_gt_masks(self) -> bool:
         """Whether training reads ground-truth masks (the Table-1 reference rows, via seg2d.supervision)."""
-        return self.variant in REFERENCE_VARIANTS
+        return self.mask_supervision != "box"
 
     @property
     def mask_supervision(self) -> str:
         """What supervises the masks: "box" (BoxInst projection + pairwise), "mask" (CondInst dice against
         the GT mask) or "points" (PointSup BCE at GT-labelled points)."""
-        return {"condinst_full": "mask", "pointsup": "points", "lwsis_pointsup": "points"}.get(self.variant, "box")
+        return str(self.losses.mask)
 
     @property
     def needs_lidar_labels(self) -> bool:

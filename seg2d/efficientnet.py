@@ -41,6 +41,9 @@ class SameConv2d(nn.Conv2d):
         for size, k, s, d in zip(x.shape[:-3:-1], self.kernel_size[::-1], self.stride[::-1], self.dilation[::-1]):
             total = max((math.ceil(size / s) - 1) * s + (k - 1) * d + 1 - size, 0)
             pads += [total // 2, total - total // 2]
+        if pads[0] == pads[1] and pads[2] == pads[3]:
+            # Symmetric (every stride-1 conv): the conv pads itself, saving a padded copy of the input.
+            return F.conv2d(x, self.weight, self.bias, self.stride, (pads[2], pads[0]), self.dilation, self.groups)
         return F.conv2d(F.pad(x, pads), self.weight, self.bias, self.stride, 0, self.dilation, self.groups)
 
 
@@ -85,6 +88,7 @@ class EfficientNetLite0(nn.Module):
 
     def __init__(self, frozen_bn: bool = True, freeze_blocks: int = 0) -> None:
         super().__init__()
+        self.frozen_bn = frozen_bn
         self._conv_stem = SameConv2d(3, 32, 3, 2, bias=False)
         self._bn0 = _norm(32, frozen_bn)
         blocks, in_ch = [], 32
@@ -116,11 +120,42 @@ class EfficientNetLite0(nn.Module):
                 out[ends[i]] = x
         return out
 
+    def fold_batchnorm(self) -> "EfficientNetLite0":
+        """In place: fold every frozen BatchNorm into the conv before it (the conv gains a bias, the norm
+        becomes an identity). Inference only: the same function, with one memory pass less per conv (the
+        per-channel multiply-add was ~40% of the trunk's time on the CPU). Needs ``frozen_bn``; folding a
+        folded trunk changes nothing. Returns self."""
+        pairs = [(self, "_conv_stem", "_bn0")]
+        for block in self._blocks:
+            if block.expand != 1:
+                pairs.append((block, "_expand_conv", "_bn0"))
+            pairs += [(block, "_depthwise_conv", "_bn1"), (block, "_project_conv", "_bn2")]
+        for owner, conv_name, bn_name in pairs:
+            bn = getattr(owner, bn_name)
+            if isinstance(bn, nn.Identity):
+                continue
+            if not isinstance(bn, FrozenBatchNorm2d):
+                raise ValueError("fold_batchnorm needs frozen_bn=True (trainable BatchNorm has batch statistics)")
+            _fold_into(getattr(owner, conv_name), bn)
+            setattr(owner, bn_name, nn.Identity())
+        return self
+
     def classify(self, x: torch.Tensor) -> torch.Tensor:
         """ImageNet logits [B, 1000] of normalised images (the pretrained model's own task)."""
         c5 = self.forward(x)["c5"]
         head = F.relu6(self._bn1(self._conv_head(c5)))
         return self._fc(head.mean(dim=(2, 3)))
+
+
+@torch.no_grad()
+def _fold_into(conv: nn.Conv2d, bn: FrozenBatchNorm2d) -> None:
+    """conv <- bn(conv(.)): scale the output channels' weights, shift by the norm's offset."""
+    scale = bn.weight * (bn.running_var + bn.eps).rsqrt()  # [out]
+    shift = bn.bias - bn.running_mean * scale
+    if conv.bias is not None:
+        shift = shift + conv.bias * scale
+    conv.weight.mul_(scale.reshape(-1, 1, 1, 1))
+    conv.bias = nn.Parameter(shift, requires_grad=False)
 
 
 def lite0_weights_path() -> Path:

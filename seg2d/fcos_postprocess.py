@@ -1,7 +1,7 @@
 """FCOS decoding and class-aware NMS (torch only: torchvision is not a dependency)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 
@@ -68,6 +68,10 @@ class Detections:
     locations: torch.Tensor  # [N, 2] the FCOS location that produced it
     levels: torch.Tensor  # [N] its FPN level index
     params: torch.Tensor  # [N, P] its dynamic mask head parameters
+
+    def select(self, keep: torch.Tensor) -> "Detections":
+        """The detections where the [N] bool mask ``keep`` holds (order kept)."""
+        return Detections(*(getattr(self, f.name)[keep] for f in fields(self)))
 
 
 def decode_detections(

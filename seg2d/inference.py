@@ -14,6 +14,7 @@ output pixels before the rule is applied.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
@@ -22,10 +23,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from .efficientnet import EfficientNetLite0
 from .model import LWSISModel, RawPrediction
 from .targets import batch_images
 
-__all__ = ["BinaryInstances", "Instances", "SegmenterScoreSource", "binary_masks", "combine_scores", "predict", "raw_to_outputs"]
+__all__ = ["BinaryInstances", "Instances", "SegmenterScoreSource", "binary_masks", "combine_scores", "inference_copy", "predict", "raw_to_outputs"]
 
 
 @dataclass
@@ -87,6 +89,29 @@ def _to_image_frame(maps: torch.Tensor, stride: int, model_hw: tuple[int, int], 
     return _sample_cells(maps, cy, cx)
 
 
+def _interp_rows(coords: torch.Tensor, n: int) -> torch.Tensor:
+    """[len(coords), n] bilinear weights of a length-n cell axis at continuous cell ``coords``, clamped at the
+    border: the 1-D factor of ``_sample_cells`` (grid_sample, align_corners, border padding)."""
+    t = coords.clamp(0, n - 1)
+    i0 = t.floor().clamp(max=max(n - 2, 0)).long()
+    frac = t - i0
+    mat = coords.new_zeros((len(coords), n))
+    rows = torch.arange(len(coords), device=coords.device)
+    mat[rows, i0] = 1.0 - frac
+    if n > 1:
+        mat[rows, i0 + 1] += frac
+    return mat
+
+
+def _to_image_frame_separable(maps: torch.Tensor, stride: int, model_hw: tuple[int, int],
+                              out_hw: tuple[int, int]) -> torch.Tensor:
+    """``_to_image_frame`` as two matrix products (equal to float rounding): for a few dense channels at the
+    full image resolution it is several times faster than grid_sample."""
+    a_h = _interp_rows(_cell_coords(out_hw[0], model_hw[0], stride, maps.device), maps.shape[-2])  # [H, h]
+    a_w = _interp_rows(_cell_coords(out_hw[1], model_hw[1], stride, maps.device), maps.shape[-1])  # [W, w]
+    return a_h @ maps @ a_w.T  # [N, H, W]
+
+
 def binary_masks(raw: RawPrediction, out_hw: tuple[int, int], threshold: float = 0.5) -> np.ndarray:
     """[H, W, N] bool (Fortran order, what pycocotools encodes) = ``_to_image_frame(...) > threshold``, exactly.
 
@@ -133,7 +158,8 @@ def combine_scores(raw: RawPrediction, num_classes: int, out_hw: tuple[int, int]
         vals = det.scores[:, None] * raw.mask_probs.reshape(len(det.scores), -1)  # [N, Hm*Wm]
         index = det.classes[:, None].expand_as(vals)
         per_class.scatter_reduce_(0, index, vals, reduce="amax", include_self=True)
-    per_class = _to_image_frame(per_class.reshape(num_classes, hm, wm), raw.mask_stride, raw.image_size, out_hw)
+    per_class = _to_image_frame_separable(per_class.reshape(num_classes, hm, wm), raw.mask_stride, raw.image_size,
+                                          out_hw)
     per_class = per_class.clamp(0.0, 1.0)
     fg = per_class.sum(dim=0, keepdim=True)
     denom = fg.clamp(min=1.0)
@@ -170,31 +196,55 @@ def _model_inputs(
 
 
 @torch.no_grad()
-def predict(model: LWSISModel, images: Sequence[np.ndarray], input_scale: float = 1.0) -> list[RawPrediction]:
-    """Run the model on H x W x 3 uint8 RGB images resized by ``input_scale``."""
+def predict(model: LWSISModel, images: Sequence[np.ndarray], input_scale: float = 1.0,
+            min_score: float = 0.0) -> list[RawPrediction]:
+    """Run the model on H x W x 3 uint8 RGB images resized by ``input_scale`` (``min_score``: see
+    :meth:`LWSISModel.predict`)."""
     device = next(model.parameters()).device
     batch, sizes = _model_inputs(images, input_scale, model.size_divisibility)
     was_training = model.training
     model.eval()
     try:
-        return model.predict(batch.to(device), sizes)
+        return model.predict(batch.to(device), sizes, min_score)
     finally:
         model.train(was_training)
 
 
-class SegmenterScoreSource:
-    """:class:`seg2d.score_source.ScoreMapSource` backed by a trained :class:`LWSISModel`."""
+def inference_copy(model: LWSISModel) -> LWSISModel:
+    """An eval-mode copy of ``model`` for inference: the Lite0 trunk's frozen BatchNorms folded into its convs
+    (the same function to float rounding, ~1.5x faster) and no GCR guide trunk (training only)."""
+    out = copy.deepcopy(model).eval()
+    out.guide_trunk = None
+    if isinstance(out.backbone, EfficientNetLite0) and out.backbone.frozen_bn:
+        out.backbone.fold_batchnorm()
+    return out
 
-    def __init__(self, model: LWSISModel, input_scale: float = 1.0, batch_size: int = 2) -> None:
+
+class SegmenterScoreSource:
+    """:class:`seg2d.score_source.ScoreMapSource` backed by a trained :class:`LWSISModel`.
+
+    Args:
+        model: the trained model (not modified: inference runs on :func:`inference_copy` of it).
+        input_scale: image resize before the model (the training scale, see ``from_checkpoint``).
+        batch_size: images per forward.
+        min_score: keep only detections scoring at least this (0: all the model returns, score >= its
+            ``fcos.score_thresh``). Painting uses a higher one: fewer masks to compute, no faint ones painted.
+    """
+
+    def __init__(self, model: LWSISModel, input_scale: float = 1.0, batch_size: int = 2,
+                 min_score: float = 0.0) -> None:
         if input_scale <= 0 or batch_size < 1:
             raise ValueError("input_scale must be > 0 and batch_size >= 1")
-        self.model = model.eval()
-        self.input_scale, self.batch_size = input_scale, batch_size
+        if not 0.0 <= min_score < 1.0:
+            raise ValueError(f"min_score must be in [0, 1), got {min_score}")
+        self.model = inference_copy(model)
+        self.input_scale, self.batch_size, self.min_score = input_scale, batch_size, min_score
         self.num_classes = model.fcos.num_classes
 
     @classmethod
     def from_checkpoint(
-        cls, path: str | Path, input_scale: float | None = None, batch_size: int = 2, device: str = "cpu"
+        cls, path: str | Path, input_scale: float | None = None, batch_size: int = 2, device: str = "cpu",
+        min_score: float = 0.0,
     ) -> "SegmenterScoreSource":
         """``input_scale=None`` runs the model at the scale it was trained at (``train.image_scale``): the
         receptive fields and FCOS levels were learned at that object size, so full-resolution input shifts
@@ -202,13 +252,13 @@ class SegmenterScoreSource:
         from .checkpoint import load_segmenter
 
         model, cfg = load_segmenter(path, device)
-        return cls(model, cfg.train.image_scale if input_scale is None else input_scale, batch_size)
+        return cls(model, cfg.train.image_scale if input_scale is None else input_scale, batch_size, min_score)
 
     def _predictions(self, images: Sequence[np.ndarray]) -> Iterator[tuple[RawPrediction, np.ndarray]]:
         """(raw prediction, image) of each image, run ``batch_size`` images at a time."""
         for i in range(0, len(images), self.batch_size):
             chunk = images[i : i + self.batch_size]
-            yield from zip(predict(self.model, chunk, self.input_scale), chunk)
+            yield from zip(predict(self.model, chunk, self.input_scale, self.min_score), chunk)
 
     def instances(self, images: Sequence[np.ndarray]) -> list[Instances]:
         """Instances of each image, in that image's pixel frame."""

@@ -160,15 +160,22 @@ class LWSISModel(nn.Module):
         return losses
 
     @torch.no_grad()
-    def predict(self, images: torch.Tensor, image_sizes: list[tuple[int, int]]) -> list[RawPrediction]:
-        """Detections and their stride-4 mask probabilities for a padded batch."""
+    def predict(self, images: torch.Tensor, image_sizes: list[tuple[int, int]],
+                min_score: float = 0.0) -> list[RawPrediction]:
+        """Detections and their stride-4 mask probabilities for a padded batch.
+
+        ``min_score`` drops detections scoring below it after NMS, before their masks are computed (painting
+        keeps only confident instances; the kept ones are exactly those of the unfiltered prediction).
+        """
         _, fcos_out, mask_feats = self._features(images, image_sizes)
         dets = decode_detections(fcos_out, image_sizes, self.score_thresh, self.pre_nms_topk, self.nms_thresh,
                                  self.max_detections)
+        if min_score > 0.0:
+            dets = [d.select(d.scores >= min_score) for d in dets]
         im_inds = torch.cat([torch.full((len(d.scores),), b, dtype=torch.long, device=images.device)
                              for b, d in enumerate(dets)])
-        logits = self.mask_head(mask_feats, im_inds, torch.cat([d.locations for d in dets]),
-                                torch.cat([d.levels for d in dets]), torch.cat([d.params for d in dets]))
+        logits = self.mask_head.predict_logits(mask_feats, im_inds, torch.cat([d.locations for d in dets]),
+                                               torch.cat([d.levels for d in dets]), torch.cat([d.params for d in dets]))
         probs = logits[:, 0].sigmoid().split([len(d.scores) for d in dets])
         return [RawPrediction(d, p, s, self.mask_head.out_stride) for d, p, s in zip(dets, probs, image_sizes)]
 

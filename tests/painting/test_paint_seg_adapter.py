@@ -55,3 +55,38 @@ def test_seg_missing_checkpoint_is_a_clear_error(tiny_world_root, tmp_path, caps
     rc = _script().main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT,
                          "--seg", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "s"), "--quiet"])
     assert rc == 2 and "checkpoint not found" in capsys.readouterr().err
+
+
+def test_segmenter_paint_source_is_painting_s_score_source(tiny_world_root, tmp_path):
+    """The library adapter (seg2d.paint_source) satisfies painting's protocol without importing painting."""
+    torch = pytest.importorskip("torch")
+    from painting.job import paint_sample
+    from painting.config import load_paint_config
+    from painting.sources import ScoreSource
+    from scenes import NuScenesReader
+    from seg2d.checkpoint import save_segmenter
+    from seg2d.config_io import load_config
+    from seg2d.model import build_model
+    from seg2d.paint_source import SegmenterPaintSource
+
+    torch.manual_seed(0)
+    cfg = load_config(REPO / "configs" / "seg2d" / "boxinst.yaml",
+                      ["backbone.kind=resnet", "backbone.norm=gn", "backbone.imagenet=false", "backbone.freeze_blocks=0",
+                       "backbone.depth=10", "backbone.width=8", "fpn.channels=16",
+                       "fcos.num_convs=1", "fcos.score_thresh=0.0", "train.image_scale=0.25"])
+    ckpt = tmp_path / "seg.pt"
+    save_segmenter(ckpt, build_model(cfg), cfg)
+    sample = NuScenesReader(tiny_world_root, VERSION, VAL_SPLIT, nsweeps=1)[0]
+    every, confident = SegmenterPaintSource(ckpt), SegmenterPaintSource(ckpt, min_score=0.5)
+    assert isinstance(every, ScoreSource)
+    assert "min_score" not in every.describe() and confident.describe()["min_score"] == 0.5
+    assert every.describe()["input_scale"] == 0.25
+    maps = every.score_maps(sample)
+    assert list(maps) == list(sample.cameras)
+    for name, m in maps.items():
+        assert m.shape == (11, *sample.cameras[name].image.shape[:2]) and m.dtype == np.float32
+    # fewer instances can only leave more background: the confident source's background is >= everywhere
+    conf = confident.score_maps(sample)
+    assert all((conf[n][0] >= maps[n][0] - 1e-6).all() for n in maps)
+    painted = paint_sample(sample, every, load_paint_config())
+    assert painted.shape == (len(sample.points), 16)

@@ -1,0 +1,61 @@
+"""A seg2d checkpoint as painting's score source (``painting.sources.ScoreSource``), satisfied structurally.
+
+painting never imports seg2d or torch, and seg2d does not import painting: this class simply has the two
+methods painting calls, ``score_maps(sample)`` and ``describe()``. Scripts and the experiment recipe
+build it; painting's job runs it (one per worker process).
+"""
+from __future__ import annotations
+
+import hashlib
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from scenes.errors import DataError
+from scenes.structures import Sample
+
+__all__ = ["SegmenterPaintSource"]
+
+
+def _sha256(path: Path, chunk: int = 1 << 22) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+class SegmenterPaintSource:
+    """Per-camera score maps of a sample from a trained segmenter checkpoint.
+
+    Args:
+        checkpoint: a seg2d checkpoint (``seg2d.checkpoint``).
+        input_scale: image resize before the model (None: the checkpoint's ``train.image_scale``).
+        device: torch device.
+        min_score: paint only instances scoring at least this (``SegmenterScoreSource``).
+    """
+
+    def __init__(self, checkpoint: str | Path, input_scale: float | None = None, device: str = "cpu",
+                 min_score: float = 0.0) -> None:
+        from .inference import SegmenterScoreSource
+
+        self.checkpoint = Path(checkpoint)
+        if not self.checkpoint.is_file():
+            raise DataError(self.checkpoint, "--seg", "checkpoint not found")
+        self.seg = SegmenterScoreSource.from_checkpoint(self.checkpoint, input_scale=input_scale, device=device,
+                                                        batch_size=6, min_score=min_score)
+        self._sha = _sha256(self.checkpoint)
+
+    def describe(self) -> dict[str, Any]:
+        """What identifies the maps (recorded in the painted store's manifest and its configuration hash)."""
+        out = {"kind": "seg2d", "checkpoint": str(self.checkpoint.resolve()), "checkpoint_sha256": self._sha,
+               "input_scale": self.seg.input_scale}
+        if self.seg.min_score > 0:  # only then, so stores painted before the option keep their hash
+            out["min_score"] = self.seg.min_score
+        return out
+
+    def score_maps(self, sample: Sample) -> Mapping[str, np.ndarray]:
+        """{camera name: (NUM_SCORE_CHANNELS, H, W) float32} for every camera of the sample, one forward."""
+        names = list(sample.cameras)
+        return dict(zip(names, self.seg.score_maps([sample.cameras[n].image for n in names])))
