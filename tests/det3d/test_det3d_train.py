@@ -112,3 +112,27 @@ def test_ddp_two_processes_equal_one_process(box_world, tmp_path):
     diff = torch.cat([(w1[k].double() - w2[k].double()).abs().flatten() for k in w1
                       if w1[k].is_floating_point() and "running" not in k])
     assert float(diff.median()) < 1e-5 and float(diff.max()) < 4 * 1e-3, (float(diff.median()), float(diff.max()))
+
+
+def _as_format_1(path: Path) -> None:
+    """Rewrite a training checkpoint in det3d's format 1 (before trainbase's schema): extras at the top level,
+    the commit as a label with -dirty appended."""
+    s = torch.load(path, weights_only=True)
+    torch.save({"format": 1, "model": s["model"], "epoch": s["epoch"], "step": s["step"], "config": s["config"],
+                "git_commit": s["git_commit"] + ("-dirty" if s["git_dirty"] else ""), **s["extra"],
+                "optimizer": s["optimizer"], "scheduler": s["scheduler"]}, path)
+
+
+def test_a_format_1_checkpoint_resumes_exactly(box_world, tmp_path):
+    from det3d.train import read_detector
+    spec = DataSpec(str(box_world), VERSION, "fixture_train")
+    cfg = config_from_dict({**TRAIN_CFG, "train": {**TRAIN_CFG["train"], "epochs": 2}})
+    train_detector(cfg, spec, tmp_path / "full", threads=1)
+    train_detector(cfg, spec, tmp_path / "part", stop_after_epoch=1, threads=1)
+    _as_format_1(tmp_path / "part" / "checkpoint.pt")
+    old = read_detector(tmp_path / "part" / "checkpoint.pt")
+    assert (old.schema_version, old.epoch, old.extra["world_size"]) == (1, 1, 1)
+    resumed = train_detector(cfg, spec, tmp_path / "part", resume=True, threads=1)
+    assert resumed.finished
+    a, b = _weights(tmp_path / "full" / "model.pt")[1], _weights(tmp_path / "part" / "model.pt")[1]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)

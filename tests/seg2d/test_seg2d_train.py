@@ -127,3 +127,24 @@ def test_two_same_seed_trainings_with_two_threads_are_bit_identical(seg2d_tiny_w
     a, b = _state(runs[0]), _state(runs[1])
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     assert _log(tmp_path / "run0") == _log(tmp_path / "run1") and len(_log(tmp_path / "run0")) == 30
+
+
+def _as_pre_schema_checkpoint(path: Path) -> None:
+    """Rewrite a training checkpoint in the layout seg2d wrote before trainbase's schema (no version)."""
+    p = torch.load(path, weights_only=True)
+    torch.save({"state_dict": p["model"], "config": p["config"], "git_commit": p["git_commit"],
+                "git_dirty": p["git_dirty"], "extra": p["extra"], "optimizer": p["optimizer"],
+                "iteration": p["step"]}, path)
+
+
+def test_a_checkpoint_from_before_the_shared_schema_resumes_exactly(seg2d_tiny_world, seg2d_label_cache, tmp_path):
+    cfg = tiny_train_config("boxinst_pla")
+    src = DataSource(seg2d_tiny_world, VERSION, "synthetic_train")
+    full = train(cfg, src, tmp_path / "full", cache_dir=seg2d_label_cache, progress=False)
+    ckpt = train(cfg, src, tmp_path / "cut", cache_dir=seg2d_label_cache, progress=False, max_steps=2)
+    _as_pre_schema_checkpoint(ckpt)
+    assert read_segmenter(ckpt).schema_version == 0 and read_segmenter(ckpt).step == 2
+    resumed = train(cfg, src, tmp_path / "cut", resume=True, cache_dir=seg2d_label_cache, progress=False)
+    a, b = _state(full), _state(resumed)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert read_segmenter(ckpt).schema_version == 2   # the next checkpoint is written in the current schema
