@@ -68,11 +68,13 @@ class PaintStageConfig:
     workers: int = 0
     seg_input_scale: float | None = None    # None: each checkpoint's own train.image_scale
     seg_min_score: float = 0.0              # paint only segmenter instances scoring >= this (0: all)
+    seg_map_size: str = "model"             # segmenter score maps at its input resolution, or "image"
     oracle_stride: int = 1
 
     def __post_init__(self):
         require(self.nsweeps >= 1, "nsweeps", "must be >= 1")
         require(0 <= self.seg_min_score < 1, "seg_min_score", "must lie in [0, 1)")
+        require(self.seg_map_size in ("model", "image"), "seg_map_size", "must be model or image")
         require(self.seg_input_scale is None or 0 < self.seg_input_scale <= 1, "seg_input_scale",
                 "must be null or lie in (0, 1]")
 

@@ -135,7 +135,9 @@ class Recipe:
             src_args = ["--seg", str(ckpt)]
             if p.seg_input_scale is not None:
                 src_args += ["--seg-input-scale", str(p.seg_input_scale)]
-            src_key = {"seg2d": self._keys[f"seg2d/{seg}/{seed}"], "input_scale": p.seg_input_scale}
+            src_args += ["--seg-map-size", p.seg_map_size]
+            src_key = {"seg2d": self._keys[f"seg2d/{seg}/{seed}"], "input_scale": p.seg_input_scale,
+                       "map_size": p.seg_map_size}
             if p.seg_min_score > 0:  # only then in the key, so stores painted before the option stay valid
                 src_args += ["--seg-min-score", str(p.seg_min_score)]
                 src_key["min_score"] = p.seg_min_score

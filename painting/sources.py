@@ -4,7 +4,7 @@
   background 1 elsewhere. For the "oracle painting" row of the experiment only.
 - ``DirectorySource``: a user-supplied directory of score maps in the format below; ``write_score_map`` /
   ``ScoreMapWriter`` produce it (from any segmenter, e.g. seg2d's inference, or from tests).
-- A seg2d checkpoint is adapted to this protocol in ``scripts/`` (painting never imports seg2d or torch).
+- A seg2d checkpoint satisfies this protocol through ``seg2d.paint_source`` (painting never imports seg2d or torch).
 
 Score-map directory format (``DIR``):
 - ``DIR/score_maps.json``: ``{"format": "lidarpaint-score-maps", "format_version": 1, "channels":

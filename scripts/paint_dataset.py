@@ -85,6 +85,8 @@ def main(argv=None) -> int:
                     help="seg2d input resize factor (default: the checkpoint's train.image_scale)")
     ap.add_argument("--seg-min-score", type=float, default=0.0,
                     help="paint only seg2d instances scoring at least this (default 0: all it detects)")
+    ap.add_argument("--seg-map-size", choices=("model", "image"), default="model",
+                    help="seg2d score maps at the model's input resolution (default) or the camera's")
     ap.add_argument("--device", default="cpu", help="seg2d device (cpu or cuda)")
     ap.add_argument("--preview", metavar="PNG", help="write a PNG overlay of one painted sample")
     ap.add_argument("--preview-token", help="sample token to preview (default: the split's first)")
@@ -104,7 +106,7 @@ def main(argv=None) -> int:
             from seg2d.paint_source import SegmenterPaintSource
 
             factory = functools.partial(SegmenterPaintSource, args.seg, args.seg_input_scale, args.device,
-                                        args.seg_min_score)
+                                        args.seg_min_score, args.seg_map_size)
         elif args.oracle:
             if spec.version == SAMPLE_JSON:
                 raise DataError(data, "--oracle", "an exported keyframe has no instance masks")

@@ -38,7 +38,8 @@ from .targets import ImageTargets, batch_images
 if TYPE_CHECKING:  # the type only: importing seg2d.supervision here would make the weak path depend on it
     from .supervision import GTSupervision
 
-__all__ = ["DataSource", "TrainImage", "collate", "image_rng", "prepare_sample", "scaled_intrinsic"]
+__all__ = ["DataSource", "TrainImage", "collate", "image_rng", "prepare_sample", "resize_image", "scaled_intrinsic",
+           "scaled_size"]
 
 
 @dataclass(frozen=True)
@@ -121,6 +122,20 @@ def image_rng(seed: int, camera_token: str) -> np.random.Generator:
     return np.random.default_rng([int(seed), digest])
 
 
+def scaled_size(hw: tuple[int, int], scale: float) -> tuple[int, int]:
+    """(h, w) of an image of size ``hw`` resized by ``scale`` (rounded, at least 1 pixel)."""
+    return max(1, round(hw[0] * scale)), max(1, round(hw[1] * scale))
+
+
+def resize_image(image: np.ndarray, scale: float) -> np.ndarray:
+    """H x W x 3 uint8 resized by ``scale`` with pixel-area averaging: the one resize of training and
+    inference alike (so the model sees at inference the image statistics it trained on)."""
+    h, w = scaled_size(image.shape[:2], scale)
+    if (h, w) == image.shape[:2]:
+        return image
+    return cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+
+
 def prepare_sample(sample: Sample, cfg: Seg2DConfig) -> list[TrainImage]:
     """The weakly labelled images of every camera of one sample (see the module docstring).
 
@@ -136,9 +151,8 @@ def prepare_sample(sample: Sample, cfg: Seg2DConfig) -> list[TrainImage]:
         cam = sample.cameras[name]
         image = cam.image
         h0, w0 = image.shape[:2]
-        h, w = max(1, round(h0 * cfg.train.image_scale)), max(1, round(w0 * cfg.train.image_scale))
-        if (h, w) != (h0, w0):
-            image = cv2.resize(image, (w, h), interpolation=cv2.INTER_AREA)
+        image = resize_image(image, cfg.train.image_scale)
+        h, w = image.shape[:2]
         k = scaled_intrinsic(cam.intrinsic, w / w0, h / h0)
         lidar2cam = sample.lidar2cam(name)
         # The devkit rule clips to the canvas [0, W] x [0, H] of pixel-corner coordinates; in our pixel-centre

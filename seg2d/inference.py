@@ -23,6 +23,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from .data import resize_image
 from .efficientnet import EfficientNetLite0
 from .model import LWSISModel, RawPrediction
 from .targets import batch_images
@@ -187,11 +188,8 @@ def _model_inputs(
     for im in images:
         if im.ndim != 3 or im.shape[2] != 3 or im.dtype != np.uint8:
             raise ValueError(f"expected H x W x 3 uint8 RGB, got {im.shape} {im.dtype}")
-        t = torch.from_numpy(np.ascontiguousarray(im)).permute(2, 0, 1).to(torch.float32)
-        if input_scale != 1.0:
-            size = (max(1, round(im.shape[0] * input_scale)), max(1, round(im.shape[1] * input_scale)))
-            t = F.interpolate(t[None], size=size, mode="bilinear", align_corners=False, antialias=True)[0]
-        tensors.append(t)
+        small = resize_image(im, input_scale)  # the training resize (seg2d.data)
+        tensors.append(torch.from_numpy(np.ascontiguousarray(small)).permute(2, 0, 1).to(torch.float32))
     return batch_images(tensors, size_divisibility)
 
 
@@ -229,12 +227,19 @@ class SegmenterScoreSource:
         batch_size: images per forward.
         min_score: keep only detections scoring at least this (0: all the model returns, score >= its
             ``fcos.score_thresh``). Painting uses a higher one: fewer masks to compute, no faint ones painted.
+        map_size: "image" gives score maps at each image's resolution; "model" at the model's input
+            resolution (the image resized by ``input_scale``), which covers the same image: the masks are
+            stride-4 cells of that input, so finer maps only interpolate, and at 800 x 450 the dense
+            full-resolution maps cost more than the network.
     """
 
     def __init__(self, model: LWSISModel, input_scale: float = 1.0, batch_size: int = 2,
-                 min_score: float = 0.0) -> None:
+                 min_score: float = 0.0, map_size: str = "image") -> None:
         if input_scale <= 0 or batch_size < 1:
             raise ValueError("input_scale must be > 0 and batch_size >= 1")
+        if map_size not in ("image", "model"):
+            raise ValueError(f"map_size must be image or model, got {map_size!r}")
+        self.map_size = map_size
         if not 0.0 <= min_score < 1.0:
             raise ValueError(f"min_score must be in [0, 1), got {min_score}")
         self.model = inference_copy(model)
@@ -244,7 +249,7 @@ class SegmenterScoreSource:
     @classmethod
     def from_checkpoint(
         cls, path: str | Path, input_scale: float | None = None, batch_size: int = 2, device: str = "cpu",
-        min_score: float = 0.0,
+        min_score: float = 0.0, map_size: str = "image",
     ) -> "SegmenterScoreSource":
         """``input_scale=None`` runs the model at the scale it was trained at (``train.image_scale``): the
         receptive fields and FCOS levels were learned at that object size, so full-resolution input shifts
@@ -252,7 +257,8 @@ class SegmenterScoreSource:
         from .checkpoint import load_segmenter
 
         model, cfg = load_segmenter(path, device)
-        return cls(model, cfg.train.image_scale if input_scale is None else input_scale, batch_size, min_score)
+        return cls(model, cfg.train.image_scale if input_scale is None else input_scale, batch_size, min_score,
+                   map_size)
 
     def _predictions(self, images: Sequence[np.ndarray]) -> Iterator[tuple[RawPrediction, np.ndarray]]:
         """(raw prediction, image) of each image, run ``batch_size`` images at a time."""
@@ -273,5 +279,6 @@ class SegmenterScoreSource:
         return out
 
     def score_maps(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
-        return [combine_scores(raw, self.num_classes, im.shape[:2]).cpu().numpy().astype(np.float32)
-                for raw, im in self._predictions(images)]
+        """One (NUM_SCORE_CHANNELS, h, w) float32 map per image, at the resolution ``map_size`` names."""
+        return [combine_scores(raw, self.num_classes, im.shape[:2] if self.map_size == "image" else raw.image_size)
+                .cpu().numpy().astype(np.float32) for raw, im in self._predictions(images)]

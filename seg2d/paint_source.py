@@ -34,23 +34,25 @@ class SegmenterPaintSource:
         input_scale: image resize before the model (None: the checkpoint's ``train.image_scale``).
         device: torch device.
         min_score: paint only instances scoring at least this (``SegmenterScoreSource``).
+        map_size: "model" (default) hands painting maps at the model's input resolution, "image" at the
+            camera's (``SegmenterScoreSource``; painting maps pixels by scale).
     """
 
     def __init__(self, checkpoint: str | Path, input_scale: float | None = None, device: str = "cpu",
-                 min_score: float = 0.0) -> None:
+                 min_score: float = 0.0, map_size: str = "model") -> None:
         from .inference import SegmenterScoreSource
 
         self.checkpoint = Path(checkpoint)
         if not self.checkpoint.is_file():
             raise DataError(self.checkpoint, "--seg", "checkpoint not found")
         self.seg = SegmenterScoreSource.from_checkpoint(self.checkpoint, input_scale=input_scale, device=device,
-                                                        batch_size=6, min_score=min_score)
+                                                        batch_size=6, min_score=min_score, map_size=map_size)
         self._sha = _sha256(self.checkpoint)
 
     def describe(self) -> dict[str, Any]:
         """What identifies the maps (recorded in the painted store's manifest and its configuration hash)."""
         out = {"kind": "seg2d", "checkpoint": str(self.checkpoint.resolve()), "checkpoint_sha256": self._sha,
-               "input_scale": self.seg.input_scale}
+               "input_scale": self.seg.input_scale, "map_size": self.seg.map_size}
         if self.seg.min_score > 0:  # only then, so stores painted before the option keep their hash
             out["min_score"] = self.seg.min_score
         return out

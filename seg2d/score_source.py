@@ -3,8 +3,10 @@
 ``painting`` must not import torch, so this module and the ``seg2d`` package ``__init__`` import only
 numpy and ``scenes`` (numpy only). The torch implementation is :class:`seg2d.inference.SegmenterScoreSource`.
 
-A score map is NUM_SCORE_CHANNELS x H x W float32 (scenes.layout), channel 0 background then the nuScenes
-detection classes in CONVENTIONS order, summing to 1 at every pixel, at the resolution of the image it was computed from.
+A score map is NUM_SCORE_CHANNELS x h x w float32 (scenes.layout), channel 0 background then the nuScenes
+detection classes in CONVENTIONS order, summing to 1 at every pixel. It covers the whole image it was computed
+from, at that image's resolution (h, w) = (H, W) or a coarser one (painting.views maps image pixels to map
+pixels by scale): seg2d can hand over its maps at the model's input resolution.
 """
 from __future__ import annotations
 
@@ -29,14 +31,18 @@ class ScoreMapSource(Protocol):
         ...
 
 
-def check_score_maps(images: Sequence[np.ndarray], maps: Sequence[np.ndarray], atol: float = 1e-4) -> None:
-    """Raise ValueError unless ``maps`` honour the contract for ``images`` (shape, dtype, range, sum to 1)."""
+def check_score_maps(images: Sequence[np.ndarray], maps: Sequence[np.ndarray], atol: float = 1e-4,
+                     full_resolution: bool = True) -> None:
+    """Raise ValueError unless ``maps`` honour the contract for ``images`` (shape, dtype, range, sum to 1);
+    with ``full_resolution`` False a map may be coarser than its image (1 <= h <= H, 1 <= w <= W)."""
     if len(images) != len(maps):
         raise ValueError(f"{len(maps)} score maps for {len(images)} images")
     for i, (im, m) in enumerate(zip(images, maps)):
         h, w = im.shape[:2]
-        if m.shape != (NUM_SCORE_CHANNELS, h, w):
+        if full_resolution and m.shape != (NUM_SCORE_CHANNELS, h, w):
             raise ValueError(f"map {i}: shape {m.shape}, expected {(NUM_SCORE_CHANNELS, h, w)}")
+        if m.ndim != 3 or m.shape[0] != NUM_SCORE_CHANNELS or not (1 <= m.shape[1] <= h and 1 <= m.shape[2] <= w):
+            raise ValueError(f"map {i}: shape {m.shape}, expected ({NUM_SCORE_CHANNELS}, <= {h}, <= {w})")
         if m.dtype != np.float32:
             raise ValueError(f"map {i}: dtype {m.dtype}, expected float32")
         if not np.isfinite(m).all() or m.min() < -atol or m.max() > 1 + atol:

@@ -83,8 +83,11 @@ def test_segmenter_paint_source_is_painting_s_score_source(tiny_world_root, tmp_
     assert every.describe()["input_scale"] == 0.25
     maps = every.score_maps(sample)
     assert list(maps) == list(sample.cameras)
-    for name, m in maps.items():
-        assert m.shape == (11, *sample.cameras[name].image.shape[:2]) and m.dtype == np.float32
+    for name, m in maps.items():  # at the model's input resolution (train.image_scale 0.25) by default
+        h, w = sample.cameras[name].image.shape[:2]
+        assert m.shape == (11, round(h * 0.25), round(w * 0.25)) and m.dtype == np.float32
+    full = SegmenterPaintSource(ckpt, map_size="image").score_maps(sample)
+    assert all(full[n].shape == (11, *sample.cameras[n].image.shape[:2]) for n in full)
     # fewer instances can only leave more background: the confident source's background is >= everywhere
     conf = confident.score_maps(sample)
     assert all((conf[n][0] >= maps[n][0] - 1e-6).all() for n in maps)

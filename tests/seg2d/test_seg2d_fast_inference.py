@@ -113,3 +113,25 @@ def test_score_source_threshold_drops_faint_instances():
     torch.testing.assert_close(kept.masks, full.masks[every >= cut])
     with pytest.raises(ValueError, match="min_score"):
         SegmenterScoreSource(model, min_score=1.5)
+
+
+def test_model_resolution_maps_cover_the_image_like_the_full_maps():
+    """map_size="model": maps at the model input's size that agree with the full-resolution maps where both
+    sample the same point of the cell grid (the map pixel centres)."""
+    from seg2d.score_source import check_score_maps
+
+    model = tiny_model("lwsis", ("fcos.score_thresh=0.0", "fcos.max_detections=20"))
+    rng = np.random.default_rng(2)
+    images = [rng.integers(0, 256, (90, 160, 3), dtype=np.uint8)]
+    full = SegmenterScoreSource(model, input_scale=0.5).score_maps(images)[0]
+    small = SegmenterScoreSource(model, input_scale=0.5, map_size="model").score_maps(images)[0]
+    assert small.shape == (11, 45, 80)
+    check_score_maps(images, [small], full_resolution=False)
+    with pytest.raises(ValueError, match="shape"):
+        check_score_maps(images, [small])
+    # model pixel (r, c) has its centre where image pixels 2r, 2r+1 meet: the mean of those full-res pixels'
+    # bilinear values is the small map's value up to the curvature of bilinear interpolation across cells
+    pooled = full.reshape(11, 45, 2, 80, 2).mean(axis=(2, 4))
+    assert np.abs(pooled - small).max() < 0.05
+    with pytest.raises(ValueError, match="map_size"):
+        SegmenterScoreSource(model, map_size="half")

@@ -1,0 +1,129 @@
+#!/usr/bin/env python3
+r"""Painting with a trained segmenter, inference included: samples/s of ours against the straightforward path.
+
+    .venv/bin/python scripts/bench_seg2d_painting.py --ckpt runs/seg2d_tables/lwsis_s0/train/model_final.pt \
+        --data runs/benchmark/world [--samples 12] [--threads 2] [--min-score 0.3]
+
+Both paths paint the same validation keyframes (6 cameras at 800x450, all their sweeps' points) in one
+process, one sample at a time, alternating so machine load hits both alike:
+
+- reference: the model as trained (frozen BatchNorm as separate ops), the training-side dynamic mask head
+  (a [P, C+2, H*W] input per instance), grid_sample to full-resolution score maps, every detection;
+- ours: ``seg2d.paint_source.SegmenterPaintSource`` (folded trunk, grouped mask head, separable
+  interpolation, the training resize): maps at the image resolution with every detection (the
+  reference's output, to float rounding and the resize), and maps at the model's input resolution (the
+  painting default) with every detection and with ``--min-score``.
+
+Prints one JSON object: seconds per sample (median) of each, the speed-ups, the machine load, the largest
+score difference between the reference and ours at the image resolution, and the share of painted points
+whose top channel matches the reference's.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+
+import numpy as np
+
+
+def _reference_maps(model, images, input_scale: float, num_classes: int) -> list[np.ndarray]:
+    """The unoptimised path: per-instance mask head, grid_sample interpolation (seg2d before the fast paths)."""
+    import torch
+
+    from seg2d.fcos_postprocess import decode_detections
+    from seg2d.inference import _model_inputs, _to_image_frame
+
+    with torch.no_grad():
+        batch, sizes = _model_inputs(images, input_scale, model.size_divisibility)
+        _, fcos_out, feats = model._features(batch, sizes)
+        dets = decode_detections(fcos_out, sizes, model.score_thresh, model.pre_nms_topk, model.nms_thresh,
+                                 model.max_detections)
+        out = []
+        for b, (d, im) in enumerate(zip(dets, images)):
+            logits = model.mask_head(feats, torch.full((len(d.scores),), b, dtype=torch.long), d.locations, d.levels,
+                                     d.params)
+            probs = logits[:, 0].sigmoid()  # [N, Hm, Wm]
+            hm, wm = probs.shape[-2:]
+            per_class = probs.new_zeros((num_classes, hm * wm))
+            vals = d.scores[:, None] * probs.reshape(len(d.scores), -1)
+            per_class.scatter_reduce_(0, d.classes[:, None].expand_as(vals), vals, reduce="amax", include_self=True)
+            per_class = _to_image_frame(per_class.reshape(num_classes, hm, wm), model.mask_head.out_stride,
+                                        sizes[b], im.shape[:2]).clamp(0.0, 1.0)
+            fg = per_class.sum(dim=0, keepdim=True)
+            denom = fg.clamp(min=1.0)
+            out.append(torch.cat(((1.0 - fg).clamp(min=0.0) / denom, per_class / denom)).numpy())
+        return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--ckpt", required=True)
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--version", default="v1.0-synthetic")
+    ap.add_argument("--split", default="synthetic_val")
+    ap.add_argument("--samples", type=int, default=12)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--min-score", type=float, default=0.3)
+    args = ap.parse_args(argv)
+
+    import torch
+
+    from painting.config import load_paint_config
+    from painting.paint import paint_with_config
+    from painting.views import views_from_sample
+    from scenes import NuScenesReader
+    from seg2d.checkpoint import load_segmenter
+    from seg2d.paint_source import SegmenterPaintSource
+
+    torch.set_num_threads(args.threads)
+    reader = NuScenesReader(args.data, args.version, args.split, nsweeps=10)
+    step = max(1, len(reader) // args.samples)
+    picks = list(range(0, min(len(reader), step * args.samples), step))
+    model, cfg = load_segmenter(args.ckpt)
+    model.eval()
+    ours = {"ours_image_all": SegmenterPaintSource(args.ckpt, map_size="image"),
+            "ours_model_all": SegmenterPaintSource(args.ckpt),
+            "ours_model_min_score": SegmenterPaintSource(args.ckpt, min_score=args.min_score)}
+    paint_cfg = load_paint_config()
+    nc = ours["ours_model_all"].seg.num_classes
+
+    def reference(sample):
+        names = list(sample.cameras)
+        maps = _reference_maps(model, [sample.cameras[n].image for n in names], cfg.train.image_scale, nc)
+        return dict(zip(names, maps))
+
+    paths = {"reference": reference, **{k: v.score_maps for k, v in ours.items()}}
+    times = {k: [] for k in paths}
+    same = {k: [0, 0] for k in ours}  # [points with the reference's top channel, seen points]
+    diff = 0.0
+    load_before = os.getloadavg()
+    for i, pick in enumerate(picks):
+        for name, maps_of in paths.items():
+            t0 = time.perf_counter()
+            sample = reader[pick]
+            maps = maps_of(sample)
+            scores = paint_with_config(sample.points, views_from_sample(sample, maps), paint_cfg).painted[:, 5:]
+            if i > 0:  # the first sample warms caches and oneDNN primitives
+                times[name].append(time.perf_counter() - t0)
+            if name == "reference":
+                ref_maps, ref_top, seen = maps, scores.argmax(1), scores.sum(1) > 0
+                continue
+            same[name][0] += int((scores.argmax(1) == ref_top)[seen].sum())
+            same[name][1] += int(seen.sum())
+            if name == "ours_image_all":
+                diff = max(diff, max(float(np.abs(ref_maps[c] - maps[c]).max()) for c in maps))
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    print(json.dumps({
+        "checkpoint": args.ckpt, "samples_timed": len(picks) - 1, "threads": args.threads, "min_score": args.min_score,
+        "s_per_sample": med, "samples_per_s": {k: 1.0 / v for k, v in med.items()},
+        "speedup_vs_reference": {k: med["reference"] / v for k, v in med.items() if k != "reference"},
+        "max_abs_score_diff_ours_image_all_vs_reference": diff,
+        "top_channel_agreement_with_reference": {k: a / max(b, 1) for k, (a, b) in same.items()}, "load_before": load_before, "load_after": os.getloadavg(),
+    }, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
