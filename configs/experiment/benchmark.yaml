@@ -20,6 +20,9 @@ seg2d:
   overrides: []
 paint:
   nsweeps: 10
+  # Paint only segmenter instances scoring >= 0.2: chosen on held-out training scenes 10-11 against the 3D
+  # boxes, no masks (scripts/seg2d_paint_threshold.py, docs/BENCHMARKS.md "painting threshold").
+  seg_min_score: 0.2
 det3d:
   raw: configs/det3d/synthetic_raw.yaml
   painted: configs/det3d/synthetic_painted.yaml
