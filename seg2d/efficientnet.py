@@ -110,11 +110,14 @@ class EfficientNetLite0(nn.Module):
         for module in frozen:
             module.requires_grad_(False)
 
-    def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
-        """[B, 3, H, W] normalised -> {"c2": [B, 24, H/4, W/4], ..., "c5": [B, 320, H/32, W/32]}."""
+    def forward(self, x: torch.Tensor, upto: str = "c5") -> dict[str, torch.Tensor]:
+        """[B, 3, H, W] normalised -> {"c2": [B, 24, H/4, W/4], ..., "c5": [B, 320, H/32, W/32]}, the levels up
+        to ``upto`` (later blocks are not run: GCR's guide needs C3 only)."""
+        if upto not in _LEVEL_ENDS:
+            raise ValueError(f"upto must be one of {sorted(_LEVEL_ENDS)}, got {upto!r}")
         x = F.relu6(self._bn0(self._conv_stem(x)))
         out, ends = {}, {v: k for k, v in _LEVEL_ENDS.items()}
-        for i, block in enumerate(self._blocks):
+        for i, block in enumerate(self._blocks[: _LEVEL_ENDS[upto] + 1]):
             x = block(x)
             if i in ends:
                 out[ends[i]] = x

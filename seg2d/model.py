@@ -129,7 +129,7 @@ class LWSISModel(nn.Module):
             return feats["p3"].detach(), GUIDE_STRIDE
         x = self._normalise(images, image_sizes)
         with autocast(self.trunk_dtype, x.device.type):
-            out = self.guide_trunk(x)[self.guide_level]
+            out = self.guide_trunk(x, upto=self.guide_level)[self.guide_level]
         return out.float(), 2 ** (int(self.guide_level[1:]))
 
     def forward(

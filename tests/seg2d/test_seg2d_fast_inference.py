@@ -135,3 +135,13 @@ def test_model_resolution_maps_cover_the_image_like_the_full_maps():
     assert np.abs(pooled - small).max() < 0.05
     with pytest.raises(ValueError, match="map_size"):
         SegmenterScoreSource(model, map_size="half")
+
+
+def test_trunk_stops_at_the_level_asked_for(lite0):
+    x = torch.randn(1, 3, 64, 96, generator=torch.Generator().manual_seed(4))
+    with torch.no_grad():
+        full, c3 = lite0(x), lite0(x, upto="c3")
+    assert sorted(c3) == ["c2", "c3"]
+    assert torch.equal(c3["c3"], full["c3"])
+    with pytest.raises(ValueError, match="upto"):
+        lite0(x, upto="p3")
