@@ -26,6 +26,8 @@ def main(argv=None) -> int:
     ap.add_argument("--ckpt", action="append", default=[], help="trained weights to measure too")
     ap.add_argument("--every", type=int, default=97, help="every n-th training image")
     ap.add_argument("--cache", help="prepared-image cache folder")
+    ap.add_argument("--sweep", action="store_true",
+                    help="also print purity and edge count per threshold of each cue and of the combined rule")
     args = ap.parse_args(argv)
 
     import torch
@@ -72,7 +74,61 @@ def main(argv=None) -> int:
                 pairs += int(valid.sum())
             print(f"{name} | {label}: edge purity {same / max(same + cross, 1):.3f} over {same + cross} edges "
                   f"(same-label share of all node pairs {pairs_same / max(pairs, 1):.3f})")
+    if args.sweep:
+        _sweep(images, models[0][1], cfg, args.every)
     return 0
+
+
+def _node_pairs(images, model, cfg, every: int):
+    """Per node pair of every sampled image's GCR graphs: S_img, S_img of channel-centred features, S_geo, and
+    whether both nodes carry the same LiDAR label (inside / outside the 3D box)."""
+    import torch
+
+    from seg2d.data import collate
+    from seg2d.gcr import geometric_similarity, image_similarity
+
+    cols: dict[str, list] = {"img": [], "img_centred": [], "geo": [], "same": []}
+    for i in range(0, len(images), every):
+        batch, sizes, targets = collate([images[i]])
+        t = targets[0]
+        if len(t.boxes) == 0:
+            continue
+        with torch.no_grad():
+            feats = {} if model.guide_trunk is not None else model.fpn(model.backbone((batch - model.pixel_mean) / model.pixel_std))
+            guide, stride = model._guide_features(batch, sizes, feats)
+            f = guide[0]
+            valid_nodes = t.gcr_valid.bool()
+            s_img = image_similarity(f, stride, t.gcr_coords)
+            s_cen = image_similarity(f - f.mean(dim=(1, 2), keepdim=True), stride, t.gcr_coords)
+            s_geo = geometric_similarity(t.gcr_xyz.float(), valid_nodes)
+        g = valid_nodes.shape[1]
+        inside = torch.arange(g) < cfg.gcr.max_inside  # node slots: inside the 3D box first
+        pair = valid_nodes[:, :, None] & valid_nodes[:, None, :] & ~torch.eye(g, dtype=torch.bool)[None]
+        for key, val in (("img", s_img), ("img_centred", s_cen), ("geo", s_geo),
+                         ("same", (inside[:, None] == inside[None, :]).expand_as(pair))):
+            cols[key].append(val[pair])
+    return {k: torch.cat(v) for k, v in cols.items()}
+
+
+def _sweep(images, model, cfg, every: int) -> None:
+    """Purity (share of edges joining same-label nodes) and edge count per rule and threshold."""
+    s = _node_pairs(images, model, cfg, every)
+    same = s["same"]
+    print(f"sweep over {len(same)} node pairs, same-label share {same.float().mean():.3f}")
+    print("| rule | threshold | edges | purity |\n|---|---|---|---|")
+
+    def row(rule: str, th: float, edges) -> None:
+        n = int(edges.sum())
+        print(f"| {rule} | {th} | {n} | {int((edges & same).sum()) / max(n, 1):.3f} |")
+
+    for key in ("img", "img_centred"):
+        for th in (0.3, 0.5, 0.7, 0.8, 0.9, 0.95):
+            row(f"S_{key} > t", th, s[key] > th)
+    for th in (0.5, 1.0, 1.5):
+        row("S_geo >= t", th, s["geo"] >= th)
+    g = cfg.gcr
+    for tau in (0.3, 0.35, 0.4, 0.45):
+        row(f"{g.w_img} S_img + {g.w_geo} S_geo > tau", tau, g.w_img * s["img"] + g.w_geo * s["geo"] > tau)
 
 
 if __name__ == "__main__":
