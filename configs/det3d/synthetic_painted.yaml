@@ -36,8 +36,10 @@ decode:
 augment:
   gt_sampling: true
   db_min_points: 5
-  gt_sample_instance_fraction: 0.5   # at most half a class's distinct instances per frame
-  gt_sample_max_repeats: 1           # and each of them once (its own frame's copy counts)
+  # sized to the world's distinct instances (0.5, 1 repeat) measured 13.8 mAP on the held-out training scene
+  # against 16.3 for CenterPoint's counts and entry draw (one seed; docs/RESULTS.md): off by that rule
+  gt_sample_instance_fraction: 0.0
+  gt_sample_max_repeats: 0
   flip_x: true
   flip_y: true
   rotation: [-0.7853981633974483, 0.7853981633974483]

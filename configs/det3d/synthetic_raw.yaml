@@ -4,8 +4,7 @@
 # Where and why this differs from CenterPoint's nuScenes VoxelNet (nuscenes_raw.yaml keeps the paper's): sized for
 # the 2-core CPU budget (docs/BENCHMARKS.md, det3d section), 0.25 x 0.25 x 0.5 m voxels in +-50 m (not 0.075 x
 # 0.075 x 0.2 in +-54 m; 0.5 m z cells keep the height profile that the old 8 m pillar collapsed, issue 13), a light
-# sparse stack to stride 4 (1 m BEV cells), a light neck (32/64 channels), a 1x1 fused head conv, and GT sampling
-# sized to the world's distinct instances (this world has a handful of bicycles, not nuScenes' hundreds).
+# sparse stack to stride 4 (1 m BEV cells), a light neck (32/64 channels), and a 1x1 fused head conv.
 name: synthetic_raw
 points:
   nsweeps: 10
@@ -40,8 +39,10 @@ decode:
 augment:
   gt_sampling: true
   db_min_points: 5
-  gt_sample_instance_fraction: 0.5   # at most half a class's distinct instances per frame
-  gt_sample_max_repeats: 1           # and each of them once (its own frame's copy counts)
+  # sized to the world's distinct instances (0.5, 1 repeat) measured 13.8 mAP on the held-out training scene
+  # against 16.3 for CenterPoint's counts and entry draw (one seed; docs/RESULTS.md): off by that rule
+  gt_sample_instance_fraction: 0.0
+  gt_sample_max_repeats: 0
   flip_x: true
   flip_y: true
   rotation: [-0.7853981633974483, 0.7853981633974483]
