@@ -6,6 +6,7 @@ from pathlib import Path
 from typing import Optional
 
 from scenes.config import ConfigError, load_config, require
+from seg2d.config import check_input_scale
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -66,7 +67,7 @@ class PaintStageConfig:
     overrides: tuple[str, ...] = ()
     nsweeps: int = 10
     workers: int = 0
-    seg_input_scale: float | None = None    # None: each checkpoint's own train.image_scale
+    seg_input_scale: float | None = None    # None: each checkpoint's own input.scale
     seg_min_score: float = 0.0              # paint only segmenter instances scoring >= this (0: all)
     seg_map_size: str = "model"             # segmenter score maps at its input resolution, or "image"
     oracle_stride: int = 1
@@ -75,8 +76,8 @@ class PaintStageConfig:
         require(self.nsweeps >= 1, "nsweeps", "must be >= 1")
         require(0 <= self.seg_min_score < 1, "seg_min_score", "must lie in [0, 1)")
         require(self.seg_map_size in ("model", "image"), "seg_map_size", "must be model or image")
-        require(self.seg_input_scale is None or 0 < self.seg_input_scale <= 1, "seg_input_scale",
-                "must be null or lie in (0, 1]")
+        if self.seg_input_scale is not None:  # the segmenter's own range, defined once (seg2d.config)
+            check_input_scale(self.seg_input_scale, "seg_input_scale")
 
 
 @dataclass(frozen=True)

@@ -14,8 +14,10 @@ import yaml
 
 from experiment.config import SEG_ROWS, ExperimentConfig, repo_path
 from experiment.stages import Stage, run_command
+from scenes.config import old_spelling, old_spelling_override
 from scenes.fileio import atomic_write_json
 from scenes.masks import masks_path
+from seg2d.config import Seg2DConfig
 
 SCRIPTS = repo_path("scripts")
 PY = sys.executable
@@ -24,6 +26,14 @@ PY = sys.executable
 def _yaml(path: str) -> dict:
     """A config file's content: the stage key depends on what a config says, not on its file name."""
     return yaml.safe_load(repo_path(path).read_text()) or {}
+
+
+def seg2d_key(config: dict, overrides: tuple[str, ...]) -> dict:
+    """What a seg2d stage key records of its config and overrides. A key that moved (Seg2DConfig's
+    RENAMED_KEYS: train.image_scale is now input.scale) is recorded under its old name, as every key written
+    before the move has it: moving a field changes no result, so it must not rerun a finished stage."""
+    return {"config": dict(old_spelling(Seg2DConfig, config)),
+            "overrides": [old_spelling_override(Seg2DConfig, o) for o in overrides]}
 
 
 @dataclass(frozen=True)
@@ -117,7 +127,7 @@ class Recipe:
             run_command([PY, SCRIPTS / "eval_seg2d.py", "--ckpt", train / "model_final.pt", *self._data_args(),
                          "--split", d.val_split, "--out", f / "eval", "--every", str(s.eval_every),
                          "--device", self.cfg.device, *threads], f / "log.txt", f"seg2d eval {variant} seed {seed}")
-        key = {"data": self._keys["data"], "variant": variant, "config": _yaml(str(config)), "overrides": list(s.overrides),
+        key = {"data": self._keys["data"], "variant": variant, **seg2d_key(_yaml(str(config)), s.overrides),
                "seed": seed, "train_split": d.train_split}
         self._keys[f"seg2d/{variant}/{seed}"] = key
         return Stage(f"seg2d {variant} seed {seed}", folder, key, run,

@@ -4,6 +4,10 @@
 overrides, and builds ``Cls`` recursively. Unknown keys and wrong types raise ``ConfigError`` naming the
 dotted key (and the file), so a typo can never fall back silently to a default. Dataclasses validate
 their own values in ``__post_init__`` (raise ``ConfigError(key, problem)``).
+
+A field that moves keeps its files loading: the root dataclass lists it in a ``RENAMED_KEYS`` class
+attribute (old dotted key -> new one), and ``build`` and the overrides of ``load_config`` read the old key
+as the new one. Giving both with different values is an error, never a silent choice.
 """
 from __future__ import annotations
 
@@ -85,14 +89,91 @@ def _coerce(value: Any, hint: Any, key: str) -> Any:
     raise ConfigError(key, f"unsupported field type {hint!r}")
 
 
+def _renamed(cls: type) -> Mapping[str, str]:
+    return getattr(cls, "RENAMED_KEYS", {})
+
+
+def _tree_copy(data: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: _tree_copy(v) if isinstance(v, Mapping) else v for k, v in data.items()}
+
+
+def _pop(tree: dict[str, Any], parts: list[str]) -> tuple[bool, Any]:
+    """(found, value) of the dotted key ``parts`` in ``tree``, removed from it when found; a section the
+    removal leaves empty goes too (a moved key's old section may hold nothing else)."""
+    if not isinstance(tree, dict) or parts[0] not in tree:
+        return False, None
+    if len(parts) == 1:
+        return True, tree.pop(parts[0])
+    found, value = _pop(tree[parts[0]], parts[1:])
+    if found and tree[parts[0]] == {}:
+        del tree[parts[0]]
+    return found, value
+
+
+def _move_keys(data: Mapping[str, Any], moves: Iterable[tuple[str, str]], prefix: str) -> Mapping[str, Any]:
+    """``data`` with each dotted key ``src`` of ``moves`` at ``dst`` instead: a copy, or ``data`` itself
+    when no ``src`` is present. ``src`` and ``dst`` both given with different values is a ConfigError."""
+    out: dict[str, Any] | None = None
+    for src, dst in moves:
+        tree = _tree_copy(data) if out is None else out
+        found, value = _pop(tree, src.split("."))
+        if not found:
+            continue
+        out = tree
+        *path, leaf = dst.split(".")
+        section = out
+        for part in path:
+            section = section.setdefault(part, {})
+            if not isinstance(section, dict):
+                raise ConfigError(f"{prefix}{part}", f"must be a mapping (it holds {dst}), got {section!r}")
+        if leaf in section and section[leaf] != value:
+            raise ConfigError(f"{prefix}{src}", f"{src} and {dst} name one field, and both are given ({value!r} "
+                                                f"and {section[leaf]!r}): give only {dst}")
+        section[leaf] = value
+    return data if out is None else out
+
+
+def upgrade_keys(cls: type, data: Mapping[str, Any], prefix: str = "") -> Mapping[str, Any]:
+    """``data`` with the old keys of ``cls.RENAMED_KEYS`` at their new place (what ``build`` reads)."""
+    if not isinstance(data, Mapping):  # build reports a non-mapping itself
+        return data
+    return _move_keys(data, _renamed(cls).items(), prefix)
+
+
+def old_spelling(cls: type, data: Mapping[str, Any]) -> Mapping[str, Any]:
+    """The inverse of ``upgrade_keys``: renamed keys under their old names. For digests that must not
+    change when a field only moves (the experiment's stage keys); never for building a config."""
+    return _move_keys(data, [(new, old) for old, new in _renamed(cls).items()], "")
+
+
+def _respell_override(item: str, moves: Iterable[tuple[str, str]]) -> str:
+    key, sep, raw = item.partition("=")
+    key = key.strip()
+    for src, dst in moves:
+        if key == src or key.startswith(src + "."):
+            return dst + key[len(src):] + sep + raw
+    return item
+
+
+def upgrade_override(cls: type, item: str) -> str:
+    """A ``key=value`` override whose key (or a key below it) was renamed, spelled by the new name."""
+    return _respell_override(item, _renamed(cls).items())
+
+
+def old_spelling_override(cls: type, item: str) -> str:
+    """The inverse of ``upgrade_override`` (see ``old_spelling``)."""
+    return _respell_override(item, [(new, old) for old, new in _renamed(cls).items()])
+
+
 def build(cls: type[T], data: Mapping[str, Any], prefix: str = "") -> T:
     """Build dataclass ``cls`` from a mapping, recursively; missing keys take the field defaults."""
     where = prefix or "<root>"
     if not isinstance(data, Mapping):
         raise ConfigError(where, f"must be a mapping, got {data!r}")
+    dot = f"{prefix}." if prefix else ""
+    data = upgrade_keys(cls, data, dot)
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls) if f.init]
-    dot = f"{prefix}." if prefix else ""
     for key in data:
         if key not in names:
             raise ConfigError(f"{dot}{key}", f"unknown key (known: {', '.join(names)})")
@@ -166,6 +247,8 @@ def load_config(path: str | Path | None, cls: type[T], overrides: Iterable[str] 
         except yaml.YAMLError as e:
             raise ConfigError("<file>", f"invalid YAML: {e}", path) from None
     try:
-        return build(cls, apply_overrides(data, overrides))
+        # Old keys move first, in the file and in the overrides, so either spelling overrides the other.
+        data = upgrade_keys(cls, data)
+        return build(cls, apply_overrides(data, [upgrade_override(cls, o) for o in overrides]))
     except ConfigError as e:
         raise ConfigError(e.key, e.problem, path) from None

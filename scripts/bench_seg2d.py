@@ -2,13 +2,13 @@
 r"""Segmenter throughput on the benchmark world: training images/s and inference images/s per variant.
 
     scripts/bench_seg2d.py --data data/benchmark [--variants boxinst lwsis] [--threads 2] \
-        [--steps 10] [--set train.image_scale=0.5] [--ckpt lwsis=runs/seg2d/lwsis_s0/model_final.pt]
+        [--steps 10] [--set input.scale=0.5] [--ckpt lwsis=runs/seg2d/lwsis_s0/model_final.pt]
 
 Prints one JSON object: the machine's pace (a float32 matmul reference, GFLOP/s, measured in the same
 process before and after, and a dense 3x3 convolution in fp32 and bf16), the load average, and per variant
 training/inference images/s, forward GFLOP per step and effective GFLOP/s (3x forward FLOPs / step time),
 with the ratio to the first variant. --before adds a row "before" first: the first variant with the
-pre-Lite0 settings (ResNet-10 from scratch, stride-8 mask branch, fp32), measured in the same process. Training uses prepared training images at the config's train.image_scale;
+pre-Lite0 settings (ResNet-10 from scratch, stride-8 mask branch, fp32), measured in the same process. Training uses prepared training images at the config's input.scale;
 inference takes full-resolution validation images (trained weights with --ckpt, else initial ones, whose
 detections are not representative: pass --ckpt for numbers to publish).
 """

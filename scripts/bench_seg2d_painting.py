@@ -91,7 +91,7 @@ def main(argv=None) -> int:
 
     def reference(sample):
         names = list(sample.cameras)
-        maps = _reference_maps(model, [sample.cameras[n].image for n in names], cfg.train.image_scale, nc)
+        maps = _reference_maps(model, [sample.cameras[n].image for n in names], cfg.input.scale, nc)
         return dict(zip(names, maps))
 
     paths = {"reference": reference, **{k: v.score_maps for k, v in ours.items()}}

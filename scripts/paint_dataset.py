@@ -82,7 +82,7 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
     ap.add_argument("--oracle-stride", type=int, default=1, help="oracle score-map stride (1: full resolution)")
     ap.add_argument("--seg-input-scale", type=float, default=None,
-                    help="seg2d input resize factor (default: the checkpoint's train.image_scale)")
+                    help="seg2d input resize factor (default: the checkpoint's input.scale)")
     ap.add_argument("--seg-min-score", type=float, default=0.0,
                     help="paint only seg2d instances scoring at least this (default 0: all it detects)")
     ap.add_argument("--seg-map-size", choices=("model", "image"), default="model",

@@ -36,7 +36,7 @@ def main(argv=None) -> int:
     ap.add_argument("--data", required=True)
     ap.add_argument("--version", default="v1.0-synthetic")
     ap.add_argument("--split", default="synthetic_val")
-    ap.add_argument("--scale", type=float, default=0.4, help="the segmenter's input scale (train.image_scale)")
+    ap.add_argument("--scale", type=float, default=0.4, help="the segmenter's input scale (input.scale)")
     ap.add_argument("--strides", type=int, nargs="+", default=[8, 4])
     ap.add_argument("--every", type=int, default=1, help="every n-th keyframe only")
     args = ap.parse_args(argv)

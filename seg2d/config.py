@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 from scenes.classes import NUM_CLASSES
 from scenes.config import ConfigError, require
@@ -29,10 +30,13 @@ __all__ = [
     "FPNConfig",
     "GCRConfig",
     "GTConfig",
+    "INPUT_SCALE_MAX",
+    "InputConfig",
     "LossConfig",
     "PLAConfig",
     "Seg2DConfig",
     "TrainConfig",
+    "check_input_scale",
 ]
 
 _require = require
@@ -44,6 +48,27 @@ def _positive(value: float, key: str) -> None:
 
 def _unit(value: float, key: str) -> None:
     _require(0.0 <= value <= 1.0, key, f"must be in [0, 1], got {value!r}")
+
+
+# Upscaling is allowed (small objects gain from it); 4 bounds the cost at 16x the pixels of the image.
+INPUT_SCALE_MAX = 4.0
+
+
+def check_input_scale(value: float, key: str = "scale") -> None:
+    """The one valid range of the segmenter's input scale, (0, INPUT_SCALE_MAX]: its config and every
+    caller that runs a checkpoint at another scale (painting, the experiment recipe) check it here."""
+    _require(0.0 < value <= INPUT_SCALE_MAX, key, f"must be in (0, {INPUT_SCALE_MAX:g}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class InputConfig:
+    """What the model sees: each camera image resized by ``scale`` with ``seg2d.data.resize_image``, in
+    training, evaluation, inference and painting alike (the FCOS levels learn object sizes at this scale)."""
+
+    scale: float = 0.5
+
+    def __post_init__(self) -> None:
+        check_input_scale(self.scale)
 
 
 @dataclass(frozen=True)
@@ -291,8 +316,13 @@ class ComputeConfig:
 
 @dataclass(frozen=True)
 class Seg2DConfig:
+    # The input scale was train.image_scale until it moved to the model side: YAML files, overrides and
+    # the configs inside older checkpoints spell it so, and load (and resume) as input.scale.
+    RENAMED_KEYS: ClassVar[dict[str, str]] = {"train.image_scale": "input.scale"}
+
     variant: str = "lwsis"   # a label; its preset fills the loss switches left out (seg2d.loss_config)
     num_classes: int = NUM_CLASSES   # scenes.classes; kept as a key so existing YAMLs and checkpoints load
+    input: InputConfig = field(default_factory=InputConfig)
     backbone: BackboneConfig = field(default_factory=BackboneConfig)
     fpn: FPNConfig = field(default_factory=FPNConfig)
     fcos: FCOSConfig = field(default_factory=FCOSConfig)

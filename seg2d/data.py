@@ -2,7 +2,7 @@
 
 Per camera image of a keyframe (nothing here reads ground-truth masks; ``scenes.masks`` is never imported):
 
-1. the image is resized by ``train.image_scale`` (``cv2.INTER_AREA``), the intrinsics with it;
+1. the image is resized by the model's ``input.scale`` (:func:`resize_image`), the intrinsics with it;
 2. each 3D box projects to a 2D box (``scenes.box2d.boxes_to_image``, edges clipped at ``data.near_clip``);
 3. the keyframe LiDAR projects into the camera through the full ego-pose chain
    (``scenes.geometry.project_points``); ``scenes.geometry.points_in_boxes`` says which points lie in
@@ -151,7 +151,7 @@ def prepare_sample(sample: Sample, cfg: Seg2DConfig) -> list[TrainImage]:
         cam = sample.cameras[name]
         image = cam.image
         h0, w0 = image.shape[:2]
-        image = resize_image(image, cfg.train.image_scale)
+        image = resize_image(image, cfg.input.scale)
         h, w = image.shape[:2]
         k = scaled_intrinsic(cam.intrinsic, w / w0, h / h0)
         lidar2cam = sample.lidar2cam(name)

@@ -44,7 +44,8 @@ def labels_key(reader: NuScenesReader, source: DataSource, cfg: Seg2DConfig) -> 
     return config_hash({
         "format": CACHE_FORMAT, "dataroot": str(Path(source.dataroot).resolve()), "version": source.version,
         "split": source.split, "fingerprint": reader.tables.fingerprint(), "samples": tokens,
-        "data": to_dict(cfg.data), "pla": to_dict(cfg.pla), "image_scale": cfg.train.image_scale,
+        # "image_scale" was the field's name (train.image_scale) when the existing caches were keyed.
+        "data": to_dict(cfg.data), "pla": to_dict(cfg.pla), "image_scale": cfg.input.scale,
         "gcr_nodes": [cfg.gcr.max_inside, cfg.gcr.max_outside],
     })
 

@@ -1,7 +1,7 @@
 """Mask AP of a trained segmenter on a split's ground-truth masks (``DATAROOT/VERSION/instance_masks.json``).
 
 Every camera image of the split is run through the model at the scale it was trained at
-(``train.image_scale``); predicted masks (probability > 0.5, at the full image resolution) are compared
+(``input.scale``); predicted masks (probability > 0.5, at the full image resolution) are compared
 with the ground-truth masks by pycocotools (:mod:`seg2d.coco_eval`). Only evaluation reads the masks file.
 """
 from __future__ import annotations
@@ -60,7 +60,7 @@ def evaluate(
     t0 = time.perf_counter()
     saved = read_segmenter(ckpt, device)
     model, cfg = segmenter_from(saved, device)
-    source = SegmenterScoreSource(model, input_scale=cfg.train.image_scale, batch_size=batch_size)
+    source = SegmenterScoreSource(model, input_scale=cfg.input.scale, batch_size=batch_size)
     gt_index = MaskIndex(masks_path(data.dataroot, data.version))
     frames = split_images(data, cfg.data.cameras, every)
     acc = CocoAccumulator()
@@ -86,7 +86,7 @@ def evaluate(
     metrics.update({
         "variant": cfg.variant, "seed": cfg.train.seed, "checkpoint": str(ckpt), "git_commit": saved.git_commit,
         "git_dirty": saved.git_dirty,
-        "data": to_dict(data), "every": every, "mask_threshold": MASK_THRESHOLD, "input_scale": cfg.train.image_scale,
+        "data": to_dict(data), "every": every, "mask_threshold": MASK_THRESHOLD, "input_scale": cfg.input.scale,
         "eval_wall_s": round(time.perf_counter() - t0, 1),
     })
     if out is not None:

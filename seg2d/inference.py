@@ -251,13 +251,16 @@ class SegmenterScoreSource:
         cls, path: str | Path, input_scale: float | None = None, batch_size: int = 2, device: str = "cpu",
         min_score: float = 0.0, map_size: str = "image",
     ) -> "SegmenterScoreSource":
-        """``input_scale=None`` runs the model at the scale it was trained at (``train.image_scale``): the
+        """``input_scale=None`` runs the model at the scale it was trained at (``input.scale``): the
         receptive fields and FCOS levels were learned at that object size, so full-resolution input shifts
         every object to a coarser level than it was trained on."""
         from .checkpoint import load_segmenter
+        from .config import check_input_scale
 
+        if input_scale is not None:  # before the (slow) load: a bad scale needs no checkpoint to be named
+            check_input_scale(input_scale, "input_scale")
         model, cfg = load_segmenter(path, device)
-        return cls(model, cfg.train.image_scale if input_scale is None else input_scale, batch_size, min_score,
+        return cls(model, cfg.input.scale if input_scale is None else input_scale, batch_size, min_score,
                    map_size)
 
     def _predictions(self, images: Sequence[np.ndarray]) -> Iterator[tuple[RawPrediction, np.ndarray]]:

@@ -31,7 +31,7 @@ class SegmenterPaintSource:
 
     Args:
         checkpoint: a seg2d checkpoint (``seg2d.checkpoint``).
-        input_scale: image resize before the model (None: the checkpoint's ``train.image_scale``).
+        input_scale: image resize before the model (None: the checkpoint's ``input.scale``).
         device: torch device.
         min_score: paint only instances scoring at least this (``SegmenterScoreSource``).
         map_size: "model" (default) hands painting maps at the model's input resolution, "image" at the

@@ -97,7 +97,7 @@ def inference_speed(cfg: Seg2DConfig, frames: Sequence[np.ndarray], model=None, 
     if model is None:
         torch.manual_seed(cfg.train.seed)
         model = build_model(cfg)
-    source = SegmenterScoreSource(model.eval(), input_scale=cfg.train.image_scale, batch_size=batch_size)
+    source = SegmenterScoreSource(model.eval(), input_scale=cfg.input.scale, batch_size=batch_size)
     source.instances(list(frames[: batch_size * warmup]))
     t0 = time.perf_counter()
     n_dets = sum(len(inst.scores) for inst in source.instances(list(frames)))

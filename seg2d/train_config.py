@@ -1,7 +1,8 @@
 """Frozen, validated configuration of seg2d training and of its weak labels (the ``train:`` and ``data:`` sections).
 
 Kept apart from :mod:`seg2d.config` (the model) so that the model config stays what inference needs;
-:class:`seg2d.config.Seg2DConfig` carries both sections so one YAML file describes one run.
+:class:`seg2d.config.Seg2DConfig` carries both sections so one YAML file describes one run. The image
+scale is not here: inference reads it too, so it is the model's ``input.scale``.
 """
 from __future__ import annotations
 
@@ -24,7 +25,6 @@ class TrainConfig:
 
     iterations: int = 2000
     batch_size: int = 2
-    image_scale: float = 0.5  # images are resized by this factor before the model sees them (CPU speed)
     optimizer: str = "adamw"  # "sgd" (momentum) or "adamw"
     lr: float = 1e-3
     momentum: float = 0.9  # SGD only
@@ -45,7 +45,6 @@ class TrainConfig:
     def __post_init__(self) -> None:
         require(self.iterations >= 1, "iterations", f"must be >= 1, got {self.iterations!r}")
         require(self.batch_size >= 1, "batch_size", f"must be >= 1, got {self.batch_size!r}")
-        require(0.0 < self.image_scale <= 4.0, "image_scale", f"must be in (0, 4], got {self.image_scale!r}")
         require(self.optimizer in ("sgd", "adamw"), "optimizer", f"must be sgd or adamw, got {self.optimizer!r}")
         require(self.lr > 0, "lr", f"must be > 0, got {self.lr!r}")
         require(0.0 <= self.momentum < 1.0, "momentum", f"must be in [0, 1), got {self.momentum!r}")

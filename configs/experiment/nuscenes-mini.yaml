@@ -16,7 +16,7 @@ data:
 seg2d:
   variants: [boxinst, lwsis]
   # the paper's schedule (10k iterations, batch 16) needs a GPU; on a CPU lower train.iterations
-  overrides: [train.iterations=10000, train.image_scale=0.5, boxinst.warmup_iters=1000,
+  overrides: [train.iterations=10000, input.scale=0.5, boxinst.warmup_iters=1000,
               pla.warmup_iters=1000, gcr.warmup_iters=1000]
 paint:
   nsweeps: 10

@@ -16,7 +16,7 @@ data:
   val_split: val
 seg2d:
   variants: [boxinst, lwsis]
-  overrides: [train.iterations=10000, train.batch_size=16, train.lr=0.01, train.image_scale=1.0,
+  overrides: [train.iterations=10000, train.batch_size=16, train.lr=0.01, input.scale=1.0,
               boxinst.warmup_iters=1000, pla.warmup_iters=1000, gcr.warmup_iters=1000]
 paint:
   nsweeps: 10

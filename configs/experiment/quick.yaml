@@ -17,7 +17,7 @@ seg2d:
   variants: [lwsis]
   # the benchmark schedule is 2000 iterations at 320x180 input; 640x360 x 0.5 is the same input size.
   # Warm-ups keep the schedule's ratio (a tenth).
-  overrides: [train.iterations=600, train.image_scale=0.5, train.warmup_iters=30, train.checkpoint_interval=200,
+  overrides: [train.iterations=600, input.scale=0.5, train.warmup_iters=30, train.checkpoint_interval=200,
               boxinst.warmup_iters=60, pla.warmup_iters=60, gcr.warmup_iters=60]
 paint:
   nsweeps: 10

@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, Optional
+from typing import ClassVar, Literal, Optional
 
 import pytest
 
-from scenes.config import ConfigError, config_diff, config_hash, load_config, require, to_dict
+from scenes.config import (ConfigError, config_diff, config_hash, load_config, old_spelling, old_spelling_override,
+                           require, to_dict, upgrade_keys, upgrade_override)
 
 
 @dataclass(frozen=True)
@@ -65,3 +66,46 @@ def test_config_diff_fills_fields_a_stored_config_predates():
     # These two cannot be rebuilt, so the comparison is raw and the predated sections show too.
     assert config_diff({**stored, "mode": "c"}, cfg) == ["inner", "mode"]
     assert config_diff({**stored, "gone": 1}, cfg) == ["gone", "inner"]
+
+
+@dataclass(frozen=True)
+class Moved:
+    """``inner.lr`` used to be ``old.rate`` (a section of its own) and ``size`` used to be ``shape``."""
+
+    RENAMED_KEYS: ClassVar[dict[str, str]] = {"old.rate": "inner.lr", "shape": "size"}
+    size: tuple[int, int] = (4, 3)
+    inner: Inner = field(default_factory=Inner)
+
+
+def test_renamed_keys_load_under_their_new_names(tmp_path):
+    p = tmp_path / "old.yaml"
+    p.write_text("old: {rate: 0.5}\nshape: [1, 2]\ninner: {steps: [7]}\n")
+    assert load_config(p, Moved) == Moved(size=(1, 2), inner=Inner(lr=0.5, steps=(7,)))
+    # an override in either spelling beats the file in either spelling
+    assert load_config(p, Moved, ["inner.lr=0.25"]).inner.lr == 0.25
+    assert load_config(None, Moved, ["old.rate=0.25"]).inner.lr == 0.25
+    # a stored config in the old spelling rebuilds to the same config: nothing to resume differently
+    cfg = Moved(size=(1, 2), inner=Inner(lr=0.5, steps=(7,)))
+    assert config_diff({"old": {"rate": 0.5}, "shape": [1, 2], "inner": {"steps": [7]}}, cfg) == []
+    assert config_diff({"old": {"rate": 0.4}, "shape": [1, 2], "inner": {"steps": [7]}}, cfg) == ["inner"]
+
+
+def test_both_spellings_with_different_values_name_the_old_key(tmp_path):
+    p = tmp_path / "both.yaml"
+    p.write_text("old: {rate: 0.5}\ninner: {lr: 0.25}\n")
+    with pytest.raises(ConfigError, match="give only inner.lr") as e:
+        load_config(p, Moved)
+    assert e.value.key == "old.rate" and str(p) in str(e.value)
+    p.write_text("old: {rate: 0.5}\ninner: {lr: 0.5}\n")
+    assert load_config(p, Moved).inner.lr == 0.5
+
+
+def test_old_spelling_inverts_the_move_for_digests():
+    new = {"inner": {"lr": 0.5, "steps": [7]}, "size": [1, 2]}
+    old = {"old": {"rate": 0.5}, "inner": {"steps": [7]}, "shape": [1, 2]}
+    assert old_spelling(Moved, new) == old and upgrade_keys(Moved, old) == new
+    assert old_spelling(Moved, {"inner": {"lr": 0.5}}) == {"old": {"rate": 0.5}}   # the emptied section goes
+    assert old_spelling_override(Moved, "inner.lr=0.5") == "old.rate=0.5"
+    assert upgrade_override(Moved, "old.rate=0.5") == "inner.lr=0.5"
+    assert upgrade_override(Moved, "inner.steps=[1]") == "inner.steps=[1]"
+    assert old_spelling(Outer, new) is new   # a class that renames nothing leaves data alone

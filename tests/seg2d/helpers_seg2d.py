@@ -57,7 +57,7 @@ def scene(seed: int = 0, hw: tuple[int, int] = (96, 128)):
 
 # A training schedule that runs in seconds on the tiny world (160 x 90 model input).
 TINY_TRAIN = [
-    "train.image_scale=0.5", "train.batch_size=2", "train.iterations=4", "train.warmup_iters=1",
+    "input.scale=0.5", "train.batch_size=2", "train.iterations=4", "train.warmup_iters=1",
     "train.checkpoint_interval=2", "train.log_interval=1", "train.lr=0.001",
     "boxinst.warmup_iters=2", "pla.warmup_iters=2", "gcr.warmup_iters=2",
 ]

@@ -112,7 +112,7 @@ def test_checkpoint_round_trip(tmp_path):
     images, _, _, _ = scene()
     # by default a checkpoint runs at the input scale it was trained at
     restored = SegmenterScoreSource.from_checkpoint(tmp_path / "seg.pt")
-    assert restored.input_scale == cfg.train.image_scale != 1.0
-    a = SegmenterScoreSource(model, input_scale=cfg.train.image_scale).score_maps(images[:1])[0]
+    assert restored.input_scale == cfg.input.scale != 1.0
+    a = SegmenterScoreSource(model, input_scale=cfg.input.scale).score_maps(images[:1])[0]
     np.testing.assert_array_equal(a, restored.score_maps(images[:1])[0])
     assert SegmenterScoreSource.from_checkpoint(tmp_path / "seg.pt", input_scale=1.0).input_scale == 1.0

@@ -130,9 +130,12 @@ def test_two_same_seed_trainings_with_two_threads_are_bit_identical(seg2d_tiny_w
 
 
 def _as_pre_schema_checkpoint(path: Path) -> None:
-    """Rewrite a training checkpoint in the layout seg2d wrote before trainbase's schema (no version)."""
+    """Rewrite a training checkpoint in the layout seg2d wrote before trainbase's schema (no version), its
+    config spelling the input scale train.image_scale, as it did before the scale moved to input.scale."""
     p = torch.load(path, weights_only=True)
-    torch.save({"state_dict": p["model"], "config": p["config"], "git_commit": p["git_commit"],
+    config = {k: dict(v) if isinstance(v, dict) else v for k, v in p["config"].items()}
+    config["train"]["image_scale"] = config.pop("input")["scale"]
+    torch.save({"state_dict": p["model"], "config": config, "git_commit": p["git_commit"],
                 "git_dirty": p["git_dirty"], "extra": p["extra"], "optimizer": p["optimizer"],
                 "iteration": p["step"]}, path)
 
@@ -143,8 +146,11 @@ def test_a_checkpoint_from_before_the_shared_schema_resumes_exactly(seg2d_tiny_w
     full = train(cfg, src, tmp_path / "full", cache_dir=seg2d_label_cache, progress=False)
     ckpt = train(cfg, src, tmp_path / "cut", cache_dir=seg2d_label_cache, progress=False, max_steps=2)
     _as_pre_schema_checkpoint(ckpt)
-    assert read_segmenter(ckpt).schema_version == 0 and read_segmenter(ckpt).step == 2
+    old = read_segmenter(ckpt)
+    assert old.schema_version == 0 and old.step == 2 and "input" not in old.config
+    assert old.config["train"]["image_scale"] == cfg.input.scale == 0.5
     resumed = train(cfg, src, tmp_path / "cut", resume=True, cache_dir=seg2d_label_cache, progress=False)
     a, b = _state(full), _state(resumed)
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
-    assert read_segmenter(ckpt).schema_version == 2   # the next checkpoint is written in the current schema
+    new = read_segmenter(ckpt)   # the next checkpoint is written in the current schema and spelling
+    assert new.schema_version == 2 and new.config["input"] == {"scale": 0.5} and "image_scale" not in new.config["train"]
