@@ -111,3 +111,65 @@ def test_imports_point_one_way(package):
         assert not wrong, f"{path.relative_to(REPO)} imports {sorted(wrong)}"
     if package in ("scenes", "painting"):
         assert not any("torch" in _imports(p) for p in _sources(package)), f"{package} must stay torch-free"
+
+
+# Ways to run a file as a module, or to make scripts/ importable: only tests_common.load_script may use them.
+PATH_LOADERS = {"spec_from_file_location", "module_from_spec", "exec_module", "SourceFileLoader", "run_path",
+                "syspath_prepend"}
+SCRIPT_NAMES = {p.stem for p in (REPO / "scripts").glob("*.py")}
+
+
+def _script_misuse(source: str) -> list[str]:
+    """Where a test module reaches a script other than through ``load_script(name).main``: a file loader, a
+    sys.path change, an import of a script by its module name, or a loaded script used for more than main."""
+    tree = ast.parse(source)
+    parents = {child: node for node in ast.walk(tree) for child in ast.iter_child_nodes(node)}
+    bad, held = [], set()
+
+    def is_main(node: ast.AST) -> bool:
+        up = parents.get(node)
+        return isinstance(up, ast.Attribute) and up.attr == "main"
+
+    for node in ast.walk(tree):
+        name = node.attr if isinstance(node, ast.Attribute) else node.id if isinstance(node, ast.Name) else None
+        if name in PATH_LOADERS:
+            bad.append(f"{node.lineno}: {name}")
+        if isinstance(node, ast.Attribute) and node.attr in ("insert", "append") and ast.unparse(node.value) == "sys.path":
+            bad.append(f"{node.lineno}: sys.path.{node.attr}")
+        if isinstance(node, ast.Import):
+            bad += [f"{node.lineno}: import {a.name}" for a in node.names if a.name.split(".")[0] in SCRIPT_NAMES | {"runpy"}]
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] in SCRIPT_NAMES | {"scripts"}:
+            bad.append(f"{node.lineno}: from {node.module} import")
+        if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id == "load_script":
+            up = parents.get(node)
+            if isinstance(up, ast.Assign) and len(up.targets) == 1 and isinstance(up.targets[0], ast.Name):
+                held.add(up.targets[0].id)
+            elif not is_main(node):
+                bad.append(f"{node.lineno}: load_script(...) used for more than its main")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Name) and node.id in held and isinstance(node.ctx, ast.Load) and not is_main(node):
+            bad.append(f"{node.lineno}: {node.id} (a loaded script) used for more than its main")
+    return bad
+
+
+def test_tests_reach_scripts_only_through_their_cli():
+    """Library code is never loaded from a script file: tests call a script's main(argv) via load_script."""
+    helper = REPO / "tests" / "tests_common.py"
+    found = {str(p.relative_to(REPO)): _script_misuse(p.read_text()) for p in sorted((REPO / "tests").rglob("*.py"))
+             if p != helper}
+    assert {k: v for k, v in found.items() if v} == {}
+    assert sum("load_script(" in (REPO / k).read_text() for k in found) >= 5   # the check sees the real callers
+
+
+@pytest.mark.parametrize("source, ok", [
+    ('s = load_script("paint_dataset")\nassert s.main(["-h"]) == 0\n', True),
+    ('assert load_script("eval_det3d").main([]) == 0\n', True),
+    ('from tests_common import REPO\nspec = importlib.util.spec_from_file_location("x", REPO / "scripts" / "x.py")\n', False),
+    ('s = load_script("eval_det3d")\ndiff = s.summary_differences\n', False),
+    ('monkeypatch.setattr(load_script("run_seg2d_ablation"), "run", print)\n', False),
+    ('import sys\nsys.path.insert(0, "scripts")\nimport paint_dataset\n', False),
+    ('from paint_dataset import main\n', False),
+    ('def f(monkeypatch):\n    monkeypatch.syspath_prepend("scripts")\n', False),
+])
+def test_the_script_check_tells_cli_use_from_library_use(source, ok):
+    assert (_script_misuse(source) == []) == ok

@@ -5,7 +5,6 @@ image order, map contract, manifest), not segmentation quality.
 """
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -14,15 +13,9 @@ import pytest
 
 from painting.store import PaintedStore
 from scenes.synthetic import VAL_SPLIT, VERSION
+from tests_common import load_script
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("paint_dataset", REPO / "scripts" / "paint_dataset.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_seg_checkpoint_paints_a_store(tiny_world_root, tmp_path, capsys):
@@ -35,7 +28,7 @@ def test_seg_checkpoint_paints_a_store(tiny_world_root, tmp_path, capsys):
     ckpt = tmp_path / "seg.pt"
     save_segmenter(ckpt, build_model(cfg), cfg)
     out = tmp_path / "store"
-    rc = _script().main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT, "--seg", str(ckpt),
+    rc = load_script("paint_dataset").main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT, "--seg", str(ckpt),
                          "--seg-input-scale", "0.25", "--shard", "0/3", "--out", str(out), "--quiet"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -52,7 +45,7 @@ def test_seg_checkpoint_paints_a_store(tiny_world_root, tmp_path, capsys):
 
 def test_seg_missing_checkpoint_is_a_clear_error(tiny_world_root, tmp_path, capsys):
     pytest.importorskip("torch")
-    rc = _script().main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT,
+    rc = load_script("paint_dataset").main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT,
                          "--seg", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "s"), "--quiet"])
     assert rc == 2 and "checkpoint not found" in capsys.readouterr().err
 
@@ -73,7 +66,7 @@ def test_segmenter_paint_source_is_painting_s_score_source(tiny_world_root, tmp_
     cfg = load_config(REPO / "configs" / "seg2d" / "boxinst.yaml",
                       ["backbone.kind=resnet", "backbone.norm=gn", "backbone.imagenet=false", "backbone.freeze_blocks=0",
                        "backbone.depth=10", "backbone.width=8", "fpn.channels=16",
-                       "fcos.num_convs=1", "fcos.score_thresh=0.0", "train.image_scale=0.25"])
+                       "fcos.num_convs=1", "fcos.score_thresh=0.0", "input.scale=0.25"])
     ckpt = tmp_path / "seg.pt"
     save_segmenter(ckpt, build_model(cfg), cfg)
     sample = NuScenesReader(tiny_world_root, VERSION, VAL_SPLIT, nsweeps=1)[0]
@@ -83,7 +76,7 @@ def test_segmenter_paint_source_is_painting_s_score_source(tiny_world_root, tmp_
     assert every.describe()["input_scale"] == 0.25
     maps = every.score_maps(sample)
     assert list(maps) == list(sample.cameras)
-    for name, m in maps.items():  # at the model's input resolution (train.image_scale 0.25) by default
+    for name, m in maps.items():  # at the model's input resolution (input.scale 0.25) by default
         h, w = sample.cameras[name].image.shape[:2]
         assert m.shape == (11, round(h * 0.25), round(w * 0.25)) and m.dtype == np.float32
     full = SegmenterPaintSource(ckpt, map_size="image").score_maps(sample)

@@ -1,20 +1,12 @@
 """scripts/run_seg2d_ablation.py: evaluated runs are reused or skipped, and the table gathers every (variant, seed)."""
 from __future__ import annotations
 
-import importlib.util
 import json
+import subprocess
 from pathlib import Path
 
 from seg2d.coco_eval import METRICS
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "run_seg2d_ablation.py"
-
-
-def _script():
-    spec = importlib.util.spec_from_file_location("run_seg2d_ablation", SCRIPT)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+from tests_common import load_script
 
 
 def _evaluated(folder: Path, variant: str, seed: int, ap: float) -> Path:
@@ -24,21 +16,27 @@ def _evaluated(folder: Path, variant: str, seed: int, ap: float) -> Path:
     return folder
 
 
-def test_reused_and_finished_runs_are_not_trained_again(tmp_path, monkeypatch):
-    mod = _script()
-    calls = []
-    real_run = mod.run
+def _commands(monkeypatch, run_table: bool) -> list[list[str]]:
+    """The commands the script runs (through subprocess.run), recorded; only the table step may really run.
+    The script is reached through its CLI alone (tests_common.load_script(...).main)."""
+    calls: list[list[str]] = []
+    real_run = subprocess.run
 
-    def record(cmd):  # only the table step really runs
+    def record(cmd, check):
         calls.append(cmd)
-        if "--table" in cmd:
-            real_run(cmd)
+        if run_table and "--table" in cmd:
+            real_run(cmd, check=check)
 
-    monkeypatch.setattr(mod, "run", record)
+    monkeypatch.setattr(subprocess, "run", record)
+    return calls
+
+
+def test_reused_and_finished_runs_are_not_trained_again(tmp_path, monkeypatch):
+    calls = _commands(monkeypatch, run_table=True)
     reused = _evaluated(tmp_path / "recipe" / "boxinst_s0", "boxinst", 0, 1.0)
     out = tmp_path / "abl"
     _evaluated(out / "lwsis_s0", "lwsis", 0, 3.5)                      # finished earlier: skipped
-    assert mod.main(["--data", str(tmp_path / "nowhere"), "--out", str(out), "--seeds", "0",
+    assert load_script("run_seg2d_ablation").main(["--data", str(tmp_path / "nowhere"), "--out", str(out), "--seeds", "0",
                      "--variants", "boxinst", "lwsis", "--reuse", str(reused)]) == 0
     assert all("--table" in c for c in calls), "nothing may be trained or evaluated again"
     table = json.loads((out / "ablation.json").read_text())
@@ -48,10 +46,8 @@ def test_reused_and_finished_runs_are_not_trained_again(tmp_path, monkeypatch):
 
 
 def test_a_missing_run_is_trained_then_evaluated_on_the_validation_split(tmp_path, monkeypatch):
-    mod = _script()
-    calls = []
-    monkeypatch.setattr(mod, "run", calls.append)
-    mod.main(["--data", "D", "--out", str(tmp_path), "--seeds", "1", "--variants", "boxinst_pla"])
+    calls = _commands(monkeypatch, run_table=False)
+    load_script("run_seg2d_ablation").main(["--data", "D", "--out", str(tmp_path), "--seeds", "1", "--variants", "boxinst_pla"])
     train, evaluate, table = calls
     assert train[train.index("--split") + 1] == "synthetic_train" and "--resume" in train
     assert train[train.index("--seed") + 1] == "1" and train[train.index("--config") + 1].endswith("boxinst_pla.yaml")
@@ -60,20 +56,11 @@ def test_a_missing_run_is_trained_then_evaluated_on_the_validation_split(tmp_pat
 
 
 def test_reference_variants_give_the_table1_layout_marked_as_using_gt_masks(tmp_path, monkeypatch):
-    mod = _script()
-    calls = []
-    real_run = mod.run
-
-    def record(cmd):
-        calls.append(cmd)
-        if "--table" in cmd:
-            real_run(cmd)
-
-    monkeypatch.setattr(mod, "run", record)
+    calls = _commands(monkeypatch, run_table=True)
     variants = ["condinst_full", "pointsup", "lwsis_pointsup", "boxinst", "lwsis"]
     for ap, v in zip((30.0, 20.0, 22.0, 1.0, 3.0), variants):
         _evaluated(tmp_path / f"{v}_s0", v, 0, ap)
-    assert mod.main(["--data", "D", "--out", str(tmp_path), "--seeds", "0", "--variants", *variants]) == 0
+    assert load_script("run_seg2d_ablation").main(["--data", "D", "--out", str(tmp_path), "--seeds", "0", "--variants", *variants]) == 0
     assert all("--table" in c for c in calls)
     t1 = json.loads((tmp_path / "table1.json").read_text())
     assert [r["variant"] for r in t1["rows"]] == variants
@@ -87,9 +74,7 @@ def test_reference_variants_give_the_table1_layout_marked_as_using_gt_masks(tmp_
 
 
 def test_a_reference_variant_trains_from_its_own_config(tmp_path, monkeypatch):
-    mod = _script()
-    calls = []
-    monkeypatch.setattr(mod, "run", calls.append)
-    mod.main(["--data", "D", "--out", str(tmp_path), "--seeds", "0", "--variants", "pointsup"])
+    calls = _commands(monkeypatch, run_table=False)
+    load_script("run_seg2d_ablation").main(["--data", "D", "--out", str(tmp_path), "--seeds", "0", "--variants", "pointsup"])
     assert calls[0][calls[0].index("--config") + 1].endswith("pointsup.yaml")
     assert (Path(calls[0][calls[0].index("--config") + 1])).is_file()
