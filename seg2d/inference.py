@@ -219,7 +219,8 @@ def inference_copy(model: LWSISModel) -> LWSISModel:
 
 
 class SegmenterScoreSource:
-    """:class:`seg2d.score_source.ScoreMapSource` backed by a trained :class:`LWSISModel`.
+    """Images -> score maps (the contract of :mod:`seg2d.score_source`) from a trained :class:`LWSISModel`;
+    ``seg2d.paint_source`` adapts it to painting's ``ScoreSource``.
 
     Args:
         model: the trained model (not modified: inference runs on :func:`inference_copy` of it).

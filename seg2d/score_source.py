@@ -1,7 +1,8 @@
-"""What painting calls to get per-pixel class scores: a torch-free protocol (numpy only).
+"""The score-map contract seg2d hands to painting, and its check (numpy only).
 
-``painting`` must not import torch, so this module and the ``seg2d`` package ``__init__`` import only
-numpy and ``scenes`` (numpy only). The torch implementation is :class:`seg2d.inference.SegmenterScoreSource`.
+painting's ``ScoreSource`` (``painting.sources``) is the one protocol: ``seg2d.paint_source`` satisfies it
+structurally, over :class:`seg2d.inference.SegmenterScoreSource` (images in, maps out). This module imports
+only numpy and ``scenes``, so the ``seg2d`` package ``__init__`` stays torch-free.
 
 A score map is NUM_SCORE_CHANNELS x h x w float32 (scenes.layout), channel 0 background then the nuScenes
 detection classes in CONVENTIONS order, summing to 1 at every pixel. It covers the whole image it was computed
@@ -10,25 +11,16 @@ pixels by scale): seg2d can hand over its maps at the model's input resolution.
 """
 from __future__ import annotations
 
-from typing import Protocol, Sequence, runtime_checkable
+from typing import Sequence
 
 import numpy as np
 
 from scenes.classes import DETECTION_CLASSES, NUM_CLASSES
 from scenes.layout import NUM_SCORE_CHANNELS
 
-__all__ = ["CLASS_NAMES", "NUM_CLASSES", "NUM_SCORE_CHANNELS", "ScoreMapSource", "check_score_maps"]
+__all__ = ["CLASS_NAMES", "NUM_CLASSES", "NUM_SCORE_CHANNELS", "check_score_maps"]
 
 CLASS_NAMES = DETECTION_CLASSES  # CONVENTIONS order; defined in scenes.classes, the layout in scenes.layout
-
-
-@runtime_checkable
-class ScoreMapSource(Protocol):
-    """Anything that turns camera images into per-pixel class score maps."""
-
-    def score_maps(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
-        """images: H x W x 3 uint8 RGB (sizes may differ) -> one (NUM_SCORE_CHANNELS, H, W) float32 map per image."""
-        ...
 
 
 def check_score_maps(images: Sequence[np.ndarray], maps: Sequence[np.ndarray], atol: float = 1e-4,

@@ -1,4 +1,4 @@
-"""Inference: the score-map rule, the ScoreMapSource painting calls, checkpoints."""
+"""Inference: the score-map rule, the score maps painting gets (seg2d.score_source contract), checkpoints."""
 from __future__ import annotations
 
 import subprocess
@@ -12,7 +12,7 @@ from helpers_seg2d import scene, tiny_config, tiny_model
 from seg2d.fcos_postprocess import Detections
 from seg2d.inference import SegmenterScoreSource, combine_scores, predict, raw_to_outputs
 from seg2d.model import RawPrediction
-from seg2d.score_source import NUM_SCORE_CHANNELS, ScoreMapSource, check_score_maps
+from seg2d.score_source import NUM_SCORE_CHANNELS, check_score_maps
 
 
 def _raw(probs, scores, classes, image_size=(8, 8)):
@@ -55,7 +55,6 @@ def _accepting_model():
 
 def test_score_source_contract_on_images_of_different_sizes():
     src = SegmenterScoreSource(_accepting_model(), input_scale=1.0, batch_size=2)
-    assert isinstance(src, ScoreMapSource)
     rng = np.random.default_rng(0)
     images = [rng.integers(0, 256, (90, 120, 3), dtype=np.uint8), rng.integers(0, 256, (64, 70, 3), dtype=np.uint8),
               rng.integers(0, 256, (50, 40, 3), dtype=np.uint8)]
