@@ -23,6 +23,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from .config import check_input_scale
 from .data import resize_image
 from .efficientnet import EfficientNetLite0
 from .model import LWSISModel, RawPrediction
@@ -236,8 +237,9 @@ class SegmenterScoreSource:
 
     def __init__(self, model: LWSISModel, input_scale: float = 1.0, batch_size: int = 2,
                  min_score: float = 0.0, map_size: str = "image") -> None:
-        if input_scale <= 0 or batch_size < 1:
-            raise ValueError("input_scale must be > 0 and batch_size >= 1")
+        check_input_scale(input_scale, "input_scale")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         if map_size not in ("image", "model"):
             raise ValueError(f"map_size must be image or model, got {map_size!r}")
         self.map_size = map_size
@@ -256,7 +258,6 @@ class SegmenterScoreSource:
         receptive fields and FCOS levels were learned at that object size, so full-resolution input shifts
         every object to a coarser level than it was trained on."""
         from .checkpoint import load_segmenter
-        from .config import check_input_scale
 
         if input_scale is not None:  # before the (slow) load: a bad scale needs no checkpoint to be named
             check_input_scale(input_scale, "input_scale")
