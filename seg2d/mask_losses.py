@@ -7,7 +7,9 @@ projection and colour pairwise terms) and, per variant, by the LiDAR points (PLA
 
 The Table-1 reference variants replace the box terms (``supervision``): "mask" is CondInst's dice loss
 against the box's ground-truth mask on the stride-4 grid ("loss_mask"), "points" is PointSup's BCE at
-GT-labelled points ("loss_gt_point"). Their targets come from :mod:`seg2d.supervision` only.
+GT-labelled points ("loss_gt_point") beside BoxInst's projection term ("loss_prj", which confines the mask
+to its box as PointSup's RoI head does; without it the masks covered the image: 0.49 AP). Their targets
+come from :mod:`seg2d.supervision` only.
 """
 from __future__ import annotations
 
@@ -148,8 +150,11 @@ class WeakMaskLoss(nn.Module):
         offsets = torch.tensor([0] + [len(t.boxes) for t in targets], device=logits.device).cumsum(0)
         gt_glob = offsets[im_inds] + fcos_targets.gt_inds[im_inds, loc_inds]  # [P]
         cfg = self.boxinst
-        if self.supervision == "box":
+        if self.supervision in ("box", "points"):
+            # PointSup keeps the box: its projection term is what confines the mask to the box (PointSup's own
+            # RoI head predicts inside the box only; a full-image CondInst mask needs this term instead).
             bitmasks = torch.cat([box_bitmasks(t.boxes, (hm, wm), self.mask_stride) for t in targets])[gt_glob]
+        if self.supervision == "box":
             valid = torch.zeros(images.shape[0], images.shape[2], images.shape[3], device=images.device)
             for b, (h, w) in enumerate(image_sizes):
                 valid[b, :h, :w] = 1.0
@@ -190,6 +195,7 @@ class WeakMaskLoss(nn.Module):
             # CondInst: dice between the stride-4 mask probabilities and the GT mask, mean over proposals.
             losses["loss_mask"] = self.gt.mask_weight * dice_loss(logits.sigmoid(), gt_cells).sum() / n_prop
         else:
+            losses["loss_prj"] = cfg.projection_weight * projection_loss(logits.sigmoid(), bitmasks, n_prop)
             gl = sample_point_logits(logits[:, None], gt_coords, self.mask_stride)
             losses["loss_gt_point"] = self.gt.point_weight * point_loss(gl, gt_labels, n_pair)
         if point_t is not None:
@@ -203,7 +209,7 @@ class WeakMaskLoss(nn.Module):
         return losses
 
     def _loss_names(self) -> list[str]:
-        names = {"box": ["loss_prj", "loss_pairwise"], "mask": ["loss_mask"], "points": ["loss_gt_point"]}[self.supervision]
+        names = {"box": ["loss_prj", "loss_pairwise"], "mask": ["loss_mask"], "points": ["loss_prj", "loss_gt_point"]}[self.supervision]
         return names + (["loss_point"] if self.pla is not None else []) + (["loss_gcr"] if self.gcr is not None else [])
 
     def _require(self, value: torch.Tensor | None, name: str) -> torch.Tensor:

@@ -135,8 +135,8 @@ def test_weak_variants_are_refused(seg2d_tiny_world, tmp_path):
 
 EXPECTED = {
     "condinst_full": {"loss_mask"},
-    "pointsup": {"loss_gt_point"},
-    "lwsis_pointsup": {"loss_gt_point", "loss_point", "loss_gcr"},
+    "pointsup": {"loss_prj", "loss_gt_point"},
+    "lwsis_pointsup": {"loss_prj", "loss_gt_point", "loss_point", "loss_gcr"},
 }
 
 
