@@ -15,7 +15,6 @@ Score-map directory format (``DIR``):
 """
 from __future__ import annotations
 
-import hashlib
 import io
 from pathlib import Path
 from typing import Any, Mapping, Protocol, runtime_checkable
@@ -24,7 +23,7 @@ import numpy as np
 
 from scenes.layout import NUM_SCORE_CHANNELS, SCORE_CHANNELS
 from scenes.errors import DataError
-from scenes.fileio import atomic_write_bytes, atomic_write_json, read_json
+from scenes.fileio import atomic_write_bytes, atomic_write_json, file_sha256, read_json
 from scenes.masks import MaskIndex, masks_path
 from scenes.structures import Sample
 from scenes.tables import version_dir
@@ -46,14 +45,6 @@ class ScoreSource(Protocol):
     def score_maps(self, sample: Sample) -> Mapping[str, np.ndarray]: ...
 
     def describe(self) -> dict[str, Any]: ...
-
-
-def file_sha256(path: str | Path, chunk: int = 1 << 22) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(chunk):
-            h.update(block)
-    return h.hexdigest()
 
 
 def block_average_one_hot(labels: np.ndarray, stride: int) -> np.ndarray:

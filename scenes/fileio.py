@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import tempfile
@@ -56,6 +57,15 @@ def atomic_save(path: str | os.PathLike, save: Callable[[Path], None]) -> None:
     """Run ``save(tmp_path)`` and rename the result onto ``path`` (for torch.save, np.save, cv2...)."""
     with atomic_path(path) as tmp:
         save(tmp)
+
+
+def file_sha256(path: str | os.PathLike, chunk: int = 1 << 22) -> str:
+    """Hex SHA-256 of a file's bytes, read in chunks (what manifests record to identify their inputs)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while block := f.read(chunk):
+            h.update(block)
+    return h.hexdigest()
 
 
 def read_json(path: str | os.PathLike, what: str = "file") -> Any:

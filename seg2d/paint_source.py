@@ -6,24 +6,16 @@ build it; painting's job runs it (one per worker process).
 """
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
 from scenes.errors import DataError
+from scenes.fileio import file_sha256
 from scenes.structures import Sample
 
 __all__ = ["SegmenterPaintSource"]
-
-
-def _sha256(path: Path, chunk: int = 1 << 22) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while block := f.read(chunk):
-            h.update(block)
-    return h.hexdigest()
 
 
 class SegmenterPaintSource:
@@ -47,7 +39,7 @@ class SegmenterPaintSource:
             raise DataError(self.checkpoint, "--seg", "checkpoint not found")
         self.seg = SegmenterScoreSource.from_checkpoint(self.checkpoint, input_scale=input_scale, device=device,
                                                         batch_size=6, min_score=min_score, map_size=map_size)
-        self._sha = _sha256(self.checkpoint)
+        self._sha = file_sha256(self.checkpoint)
 
     def describe(self) -> dict[str, Any]:
         """What identifies the maps (recorded in the painted store's manifest and its configuration hash)."""
