@@ -1,5 +1,5 @@
 # The full experiment on the benchmark world (16 scenes: 480 train and 160 val keyframes, 800x450): the
-# paper's Table 3 rows, two seeds. Budget: <= 90 min per seed on 2 cores (stage wall times in the report's
+# paper's Table 3 rows, two seeds. Budget: <= 130 min per seed on 2 cores (stage wall times in the report's
 # provenance). Seeds vary the segmenter and the detector; the world (world_seed) is the same for both, so
 # the std over seeds is training noise, not data noise.
 #   scripts/run_experiment.py --config configs/experiment/benchmark.yaml --out runs/benchmark
@@ -16,7 +16,7 @@ data:
   val_split: synthetic_val
 seg2d:
   variants: [boxinst, lwsis]
-  # configs/seg2d/*.yaml carry the benchmark schedule (ResNet-10, 2000 iterations, 320x180 input)
+  # configs/seg2d/*.yaml carry the benchmark schedule (ImageNet EfficientNet-Lite0, 3000 iterations, 320x180 input)
   overrides: []
 paint:
   nsweeps: 10
