@@ -8,6 +8,13 @@ bicycle racks. Both sides get the same boxes; filtering is timed separately from
 Prints the times, the speed-up and whether every summary value agrees to 1e-9.
 
     python scripts/bench_eval.py --samples 500 --seed 0
+
+``--cold N`` measures what a user meets instead: N fresh processes (after one untimed process that
+fills the OS file cache), each timing ``import det3d.eval``, its first ``evaluate()`` and then warm
+calls on the same split; medians over the processes. ``--numba-warm`` first runs a numba function
+in each process, as the pipeline has (voxelization, NMS) before it evaluates.
+
+    python scripts/bench_eval.py --samples 500 --seed 0 --cold 7
 """
 
 from __future__ import annotations
@@ -18,6 +25,8 @@ import json
 import math
 import platform
 import statistics
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -134,19 +143,79 @@ def max_abs_diff(a, b) -> float:
     return 0.0 if a == b else math.inf
 
 
+# One fresh process: numpy is loaded first (every caller has it), then the metric's import, its
+# first evaluate() and warm calls are timed on their own.
+_COLD_CHILD = """
+import json, sys, time
+import numpy as np
+t0 = time.perf_counter()
+import det3d.eval
+t_import = time.perf_counter() - t0
+numba_after_import = "numba" in sys.modules
+sys.path.insert(0, {scripts!r})
+from bench_eval import make_split
+gt, pred = make_split({samples}, {seed})
+if {numba_warm}:
+    import numba
+    numba.njit(lambda x: x + 1)(1)
+t0 = time.perf_counter()
+first = det3d.eval.evaluate(gt, pred)
+t_first = time.perf_counter() - t0
+warm = []
+for _ in range(3):
+    t0 = time.perf_counter()
+    det3d.eval.evaluate(gt, pred)
+    warm.append(time.perf_counter() - t0)
+print(json.dumps({{"import": t_import, "first": t_first, "warm": sorted(warm)[1], "mean_ap": first.mean_ap,
+                  "numba_after_import": numba_after_import, "scipy_linalg": "scipy.linalg" in sys.modules,
+                  "module": det3d.eval.__file__}}))
+"""
+
+
+def cold_trial(samples: int, seed: int, numba_warm: bool) -> dict:
+    """Import, first-call and warm times of the metric in one fresh interpreter."""
+    code = _COLD_CHILD.format(scripts=str(Path(__file__).resolve().parent), samples=samples, seed=seed,
+                              numba_warm=numba_warm)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def cold_main(args) -> None:
+    """--cold: medians over fresh processes, after one untimed one."""
+    cold_trial(args.samples, args.seed, args.numba_warm)
+    trials = [cold_trial(args.samples, args.seed, args.numba_warm) for _ in range(args.cold)]
+    for i, t in enumerate(trials):
+        print(f"process {i}: import {t['import'] * 1e3:7.1f} ms | first evaluate() {t['first'] * 1e3:7.1f} ms | "
+              f"warm {t['warm'] * 1e3:7.1f} ms | scipy.linalg loaded: {t['scipy_linalg']}")
+    med = {k: statistics.median(t[k] for t in trials) for k in ("import", "first", "warm")}
+    print(f"median of {args.cold} fresh processes{' (numba already warm)' if args.numba_warm else ''}: "
+          f"import det3d.eval {med['import'] * 1e3:.1f} ms, first evaluate() {med['first'] * 1e3:.1f} ms, "
+          f"warm evaluate() {med['warm'] * 1e3:.1f} ms (first - warm {(med['first'] - med['warm']) * 1e3:.1f} ms)")
+    print(f"mAP {trials[0]['mean_ap']:.6f}; numba imported by det3d.eval: {trials[0]['numba_after_import']}; "
+          f"metric from {trials[0]['module']}")
+    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
+          f"numpy {np.__version__}, commit {git_commit().label}, seed {args.seed}")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--samples", type=int, default=500)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--repeats", type=int, default=5, help="timed runs of our metric (median reported)")
+    ap.add_argument("--cold", type=int, default=0, metavar="N",
+                    help="time import and first evaluate() in N fresh processes instead (no devkit run)")
+    ap.add_argument("--numba-warm", action="store_true", help="with --cold: run a numba function first")
     args = ap.parse_args(argv)
+    if args.cold:
+        cold_main(args)
+        return
 
     gt, pred = make_split(args.samples, args.seed)
     print(f"{args.samples} samples: {len(gt.boxes)} GT ({len(gt.boxes) / args.samples:.1f}/sample), "
           f"{len(pred)} predictions ({len(pred) / args.samples:.1f}/sample), {len(gt.racks)} racks")
 
     t0 = time.perf_counter()
-    evaluate(gt, pred)  # first call: loads (or compiles) the numba kernels
+    evaluate(gt, pred)  # first call: first-touch costs, kept out of the warm median (see --cold)
     first = time.perf_counter() - t0
     full, filt, metric = [], [], []
     for _ in range(args.repeats):

@@ -15,7 +15,7 @@ from pyquaternion import Quaternion
 from det3d.eval.geometry import (
     angle_diff, normalise_quaternions, points_in_boxes, quaternion_yaw, rotation_matrices, yaw_to_quaternion,
 )
-from det3d.eval.xy_norm import FMA_HI, FMA_LO, PLAIN, _sq_one, blas_mode, xy_norm
+from det3d.eval.xy_norm import sq_norms, sq_norms_matmul, sq_norms_vecdot, xy_norm
 
 
 def _quats(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -99,12 +99,34 @@ def test_xy_norm_bit_equal_to_numpy_norm():
     assert math.isnan(out[0]) and out[1] == 5.0 and out[2] == 0.0
 
 
-def test_rounding_modes_differ_and_probe_picks_numpys():
-    """The three roundings are distinguishable, and the probed one reproduces numpy's dot."""
-    a, b = 0.006150766787412871, 1.4937276875423495
-    assert _sq_one(a, b, PLAIN) == a * a + b * b
-    assert _sq_one(a, b, FMA_HI) != _sq_one(a, b, PLAIN)
-    a2, b2 = -9.208675188958662, -1.1754556553734063
-    assert _sq_one(a2, b2, FMA_LO) != _sq_one(a2, b2, PLAIN)
+# Vectors whose squared norm rounds differently as a*a + b*b and as fma(b, b, a*a) or fma(a, a, b*b):
+# numpy's dot gives one of them, and xy_norm must give the same one.
+ROUNDING_PROBES = [(0.006150766787412871, 1.4937276875423495), (-9.208675188958662, -1.1754556553734063)]
+
+
+@pytest.mark.parametrize("a,b", ROUNDING_PROBES)
+def test_sq_norms_round_like_numpy_dot(a, b):
     v = np.array([a, b])
-    assert _sq_one(a, b, blas_mode()) == v.dot(v)
+    assert sq_norms(v[None, :])[0] == v.dot(v)
+    assert xy_norm(v[None, :])[0] == np.linalg.norm(v)
+
+
+def test_sq_norms_non_contiguous_input_rounds_like_a_lone_vector():
+    """A strided view (e.g. translation[:, :2]) gives what each row, copied out, gives."""
+    rng = np.random.default_rng(6)
+    t = rng.normal(size=(5000, 3)) * rng.choice([0.01, 1, 100, 1e4], size=(5000, 1))
+    ref = np.array([t[i, :2].copy().dot(t[i, :2].copy()) for i in range(len(t))])
+    np.testing.assert_array_equal(sq_norms(t[:, :2]), ref)
+    np.testing.assert_array_equal(sq_norms(np.asfortranarray(t[:, :2])), ref)
+    assert sq_norms(np.zeros((0, 2))).shape == (0,)
+
+
+def test_sq_norms_matmul_and_vecdot_paths_agree():
+    """numpy 1.26 takes the matmul path, numpy 2 the vecdot one: both must round like v.dot(v)."""
+    rng = np.random.default_rng(7)
+    d = np.ascontiguousarray(rng.normal(size=(5000, 2)) * rng.choice([0.01, 1, 100, 1e4], size=(5000, 1)))
+    d[:2] = ROUNDING_PROBES
+    ref = np.array([v.dot(v) for v in d])
+    np.testing.assert_array_equal(sq_norms_matmul(d), ref)
+    if hasattr(np, "vecdot"):
+        np.testing.assert_array_equal(sq_norms_vecdot(d), ref)

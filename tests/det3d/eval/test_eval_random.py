@@ -116,3 +116,37 @@ def test_match_decision_on_threshold_equals_devkit(th, dx, dy):
     g = GroundTruth(DetectionBoxes.from_devkit(gt), np.zeros((1, 3)), RackBoxes.empty(["s"]))
     ours = evaluate(g, DetectionBoxes.from_devkit(pred)).metric_data[("car", th)]
     assert ours.precision[0] == dk.precision[0]  # 1 if matched, 0 if not
+
+
+def test_crowded_samples_equal_devkit():
+    """Two samples, one class, hundreds of predictions competing for the same GT: the matcher's rounds
+    (one visit per sample and class at a time) must give the devkit's sequential scan exactly.
+
+    A 0.1 m grid gives tied distances and distances on a threshold, duplicated GT (each GT with its
+    own velocity, so the errors tell which one was taken) gives ties between GT rows, three score
+    levels give ties in score; predictions of the two samples interleave.
+    """
+    from nuscenes.eval.common.utils import center_distance
+    from nuscenes.eval.detection.algo import accumulate as dk_accumulate
+
+    rng = np.random.default_rng(99)
+    box = {"size": [1.0, 1.0, 1.0], "rotation": [1.0, 0.0, 0.0, 0.0], "velocity": [0.0, 0.0],
+           "detection_name": "pedestrian", "attribute_name": "pedestrian.moving"}
+    gt, pred = {}, {}
+    for tok in ("a", "b"):
+        g_xy = np.round(rng.uniform(-6, 6, (40, 2)), 1)
+        g_xy[-4:] = g_xy[:4]
+        p_xy = np.round(g_xy[rng.integers(0, 40, 250)] + rng.normal(0, 1.5, (250, 2)), 1)
+        g_vel = rng.uniform(-3, 3, (40, 2)).tolist()
+        gt[tok] = [{**box, "sample_token": tok, "translation": [x, y, 0.0], "velocity": v, "detection_score": -1.0}
+                   for (x, y), v in zip(g_xy.tolist(), g_vel)]
+        pred[tok] = [{**box, "sample_token": tok, "translation": [x, y, 0.0], "detection_score": s}
+                     for (x, y), s in zip(p_xy.tolist(), rng.choice([0.2, 0.5, 0.9], 250).tolist())]
+    g = GroundTruth(DetectionBoxes.from_devkit(gt), np.zeros((2, 3)), RackBoxes.empty(["a", "b"]))
+    ours = evaluate(g, DetectionBoxes.from_devkit(pred)).metric_data
+    gt_eb, pred_eb = to_eval_boxes(gt), to_eval_boxes(pred)
+    for th in CVPR_2019.dist_ths:
+        dk = dk_accumulate(gt_eb, pred_eb, "pedestrian", center_distance, th)
+        for key in ("recall", "precision", "confidence") + TP_METRICS:
+            np.testing.assert_array_equal(getattr(ours[("pedestrian", th)], key), getattr(dk, key),
+                                          err_msg=f"{th} {key}")
