@@ -39,11 +39,15 @@ def cache_root(cache_dir: str | Path | None = None) -> Path:
 
 
 def labels_key(reader: NuScenesReader, source: DataSource, cfg: Seg2DConfig) -> str:
-    """Digest of everything the prepared images depend on."""
+    """Digest of everything the prepared images depend on.
+
+    The split enters through its samples, not its spelling: a split name and a file listing the same
+    scenes (or one file reached by two paths) share one cache.
+    """
     tokens = hashlib.sha1("\n".join(reader.sample_tokens).encode()).hexdigest()
     return config_hash({
         "format": CACHE_FORMAT, "dataroot": str(Path(source.dataroot).resolve()), "version": source.version,
-        "split": source.split, "fingerprint": reader.tables.fingerprint(), "samples": tokens,
+        "fingerprint": reader.tables.fingerprint(), "samples": tokens,
         # "image_scale" was the field's name (train.image_scale) when the existing caches were keyed.
         "data": to_dict(cfg.data), "pla": to_dict(cfg.pla), "image_scale": cfg.input.scale,
         "gcr_nodes": [cfg.gcr.max_inside, cfg.gcr.max_outside],

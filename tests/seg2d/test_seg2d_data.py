@@ -1,6 +1,8 @@
 """The training data path: 2D boxes from 3D boxes, LiDAR PLA labels, box filtering, flips, the prepared cache."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
@@ -138,6 +140,14 @@ def test_prepared_cache_round_trips_and_keys_on_the_labelling_rules(seg2d_tiny_w
         np.testing.assert_array_equal(getattr(got, name), getattr(first, name))
     again = PreparedImages(src, cfg, tmp_path, progress=False)  # reuses the cache
     assert again.folder == ds.folder
+    # The same scenes named by a file share the cache: the key follows the samples, not the split's name.
+    scenes_file = tmp_path / "train_scenes.json"
+    splits = json.loads((seg2d_tiny_world / VERSION / "splits.json").read_text())
+    scenes_file.write_text(json.dumps(splits["synthetic_train"]))
+    by_file = PreparedImages(DataSource(seg2d_tiny_world, VERSION, str(scenes_file)), cfg, tmp_path, progress=False)
+    assert by_file.folder == ds.folder and len(by_file) == len(ds)
+    val = PreparedImages(DataSource(seg2d_tiny_world, VERSION, "synthetic_val"), cfg, tmp_path, progress=False)
+    assert val.folder != ds.folder
     other = PreparedImages(src, tiny_train_config("lwsis", ("data.min_box_size=8",)), tmp_path, progress=False)
     assert other.folder != ds.folder and other.num_boxes < ds.num_boxes
     no_empty = PreparedImages(src, tiny_train_config("lwsis", ("data.keep_empty_images=false",)), tmp_path,
