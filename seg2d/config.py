@@ -13,12 +13,13 @@ from typing import ClassVar
 from scenes.classes import NUM_CLASSES
 from scenes.config import ConfigError, require
 
-from .loss_config import ALL_VARIANTS, REFERENCE_VARIANTS, VARIANTS, LossConfig
+from .loss_config import ALL_VARIANTS, GT_MASK_SUPERVISIONS, REFERENCE_VARIANTS, STAGE_VARIANTS, VARIANTS, LossConfig
 from .train_config import DataConfig, TrainConfig
 
 __all__ = [
     "ALL_VARIANTS",
     "REFERENCE_VARIANTS",
+    "STAGE_VARIANTS",
     "VARIANTS",
     "BackboneConfig",
     "BoxInstConfig",
@@ -373,12 +374,13 @@ class Seg2DConfig:
     @property
     def uses_gt_masks(self) -> bool:
         """Whether training reads ground-truth masks (the Table-1 reference rows, via seg2d.supervision)."""
-        return self.mask_supervision != "box"
+        return self.mask_supervision in GT_MASK_SUPERVISIONS
 
     @property
     def mask_supervision(self) -> str:
-        """What supervises the masks: "box" (BoxInst projection + pairwise), "mask" (CondInst dice against
-        the GT mask) or "points" (PointSup BCE at GT-labelled points)."""
+        """What supervises the masks: "box" (BoxInst projection + pairwise), "projection" (BoxInst's projection
+        term alone: the shared box stage), "mask" (CondInst dice against the GT mask) or "points" (PointSup
+        BCE at GT-labelled points)."""
         return str(self.losses.mask)
 
     @property

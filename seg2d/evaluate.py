@@ -85,7 +85,7 @@ def evaluate(
     metrics = acc.evaluate()
     metrics.update({
         "variant": cfg.variant, "seed": cfg.train.seed, "checkpoint": str(ckpt), "git_commit": saved.git_commit,
-        "git_dirty": saved.git_dirty,
+        "git_dirty": saved.git_dirty, "init_from": saved.extra.get("init_from"),  # a fine-tune's starting weights
         "data": to_dict(data), "every": every, "mask_threshold": MASK_THRESHOLD, "input_scale": cfg.input.scale,
         "eval_wall_s": round(time.perf_counter() - t0, 1),
     })

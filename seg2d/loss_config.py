@@ -1,7 +1,8 @@
 """Which losses train the segmenter: three explicit switches, with the variant names as presets.
 
-``losses.mask`` is what supervises the masks ("box": BoxInst projection + pairwise; "mask": CondInst dice
-against the GT mask; "points": PointSup BCE at GT-labelled points), ``losses.pla`` turns the LiDAR point
+``losses.mask`` is what supervises the masks ("box": BoxInst projection + pairwise; "projection": BoxInst's
+projection term alone, the shared box stage's; "mask": CondInst dice against the GT mask; "points": PointSup
+BCE at GT-labelled points), ``losses.pla`` turns the LiDAR point
 loss on, and ``losses.gcr`` picks the GCR cues ("off", "img", "geo", "img+geo"). The training code reads
 only these; the variant is the label that tables and run folders show.
 
@@ -16,10 +17,11 @@ from dataclasses import dataclass
 
 from scenes.config import ConfigError, require
 
-__all__ = ["ALL_VARIANTS", "GCR_CUES", "MASK_SUPERVISIONS", "PRESETS", "REFERENCE_VARIANTS", "VARIANTS",
-           "LossConfig"]
+__all__ = ["ALL_VARIANTS", "GCR_CUES", "GT_MASK_SUPERVISIONS", "MASK_SUPERVISIONS", "PRESETS", "REFERENCE_VARIANTS",
+           "STAGE_VARIANTS", "VARIANTS", "LossConfig"]
 
-MASK_SUPERVISIONS = ("box", "mask", "points")
+MASK_SUPERVISIONS = ("box", "projection", "mask", "points")
+GT_MASK_SUPERVISIONS = ("mask", "points")  # the two that read ground-truth masks (seg2d.supervision)
 GCR_CUES = ("off", "img", "geo", "img+geo")
 SWITCHES = ("mask", "pla", "gcr")
 
@@ -41,7 +43,7 @@ class LossConfig:
         preset = PRESETS.get(variant)
         if preset is None:
             missing = [f"losses.{k}" for k in SWITCHES if getattr(self, k) is None]
-            require(not missing, "variant", f"{variant!r} is not a preset ({', '.join(ALL_VARIANTS)}); a run with "
+            require(not missing, "variant", f"{variant!r} is not a preset ({', '.join(PRESETS)}); a run with "
                                             f"its own label states every loss switch, missing {', '.join(missing)}")
             return self
         for k in SWITCHES:
@@ -83,7 +85,16 @@ _TABLE1 = {
     "pointsup": LossConfig("points", False, "off"),
     "lwsis_pointsup": LossConfig("points", True, "img+geo"),
 }
-PRESETS: dict[str, LossConfig] = {**_TABLE4, **_TABLE1}
+# Training stages that are no table row. box_stage: the shared box-only detector stage that every variant
+# can fine-tune from (train.init_from; scripts/run_seg2d_ablation.py --shared-box-stage). FCOS on the weak
+# boxes + BoxInst's projection term, which needs nothing but those boxes and is the one mask term that
+# every box-supervised row trains (all of Table 4, PointSup). Left to the fine-tunes: the colour pairwise
+# term (an image prior of BoxInst's, absent from the reference rows), PLA and GCR (LiDAR), GT masks / points.
+_STAGES = {
+    "box_stage": LossConfig("projection", False, "off"),
+}
+PRESETS: dict[str, LossConfig] = {**_TABLE4, **_TABLE1, **_STAGES}
 VARIANTS = tuple(_TABLE4)
 REFERENCE_VARIANTS = tuple(_TABLE1)
-ALL_VARIANTS = VARIANTS + REFERENCE_VARIANTS
+STAGE_VARIANTS = tuple(_STAGES)
+ALL_VARIANTS = VARIANTS + REFERENCE_VARIANTS  # the table rows (a stage is none)

@@ -9,7 +9,7 @@ The Table-1 reference variants replace the box terms (``supervision``): "mask" i
 against the box's ground-truth mask on the stride-4 grid ("loss_mask"), "points" is PointSup's BCE at
 GT-labelled points ("loss_gt_point") beside BoxInst's projection term ("loss_prj", which confines the mask
 to its box as PointSup's RoI head does; without it the masks covered the image: 0.49 AP). Their targets
-come from :mod:`seg2d.supervision` only.
+come from :mod:`seg2d.supervision` only. The shared box stage ("projection") keeps the projection term alone.
 """
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ from .targets import ImageTargets
 
 __all__ = ["SUPERVISIONS", "WeakMaskLoss", "gt_mask_cells", "select_proposals", "warmup_factor"]
 
-SUPERVISIONS = ("box", "mask", "points")  # Seg2DConfig.mask_supervision
+SUPERVISIONS = ("box", "projection", "mask", "points")  # Seg2DConfig.mask_supervision
 
 
 def warmup_factor(iteration: int, warmup_iters: int) -> float:
@@ -84,7 +84,8 @@ class WeakMaskLoss(nn.Module):
     """BoxInst projection + pairwise, and optionally the PLA point loss and the GCR loss.
 
     ``supervision`` "mask" or "points" (the reference variants, with ``gt`` their weights) replaces the
-    projection + pairwise terms by CondInst's GT-mask dice or PointSup's GT point BCE.
+    projection + pairwise terms by CondInst's GT-mask dice or PointSup's GT point BCE; "projection" (the
+    shared box stage) keeps the projection term alone.
     """
 
     def __init__(
@@ -150,7 +151,7 @@ class WeakMaskLoss(nn.Module):
         offsets = torch.tensor([0] + [len(t.boxes) for t in targets], device=logits.device).cumsum(0)
         gt_glob = offsets[im_inds] + fcos_targets.gt_inds[im_inds, loc_inds]  # [P]
         cfg = self.boxinst
-        if self.supervision in ("box", "points"):
+        if self.supervision != "mask":
             # PointSup keeps the box: its projection term is what confines the mask to the box (PointSup's own
             # RoI head predicts inside the box only; a full-image CondInst mask needs this term instead).
             bitmasks = torch.cat([box_bitmasks(t.boxes, (hm, wm), self.mask_stride) for t in targets])[gt_glob]
@@ -168,10 +169,12 @@ class WeakMaskLoss(nn.Module):
             gt_cells = torch.cat([gt_mask_cells(self._require(t.gt_masks, "gt_masks"), (hm, wm), self.mask_stride)
                                   for t in targets])[gt_glob]  # [P, Hm, Wm]
             sup_count = logits.new_zeros(())  # the dice is a mean over proposals
-        else:
+        elif self.supervision == "points":
             gt_coords = torch.cat([self._require(t.gt_point_coords, "gt_point_coords") for t in targets])[gt_glob]
             gt_labels = torch.cat([self._require(t.gt_point_labels, "gt_point_labels") for t in targets])[gt_glob]
             sup_count = (gt_labels >= 0).sum().to(logits.dtype)
+        else:  # projection: no term with a count of its own
+            sup_count = logits.new_zeros(())
         point_t = self._point_targets(guide_feats, targets, image_sizes, gt_glob, generator) if self.pla else None
         if gcr_feats is None:
             gcr_feats = (guide_feats, self.feat_stride)
@@ -186,16 +189,16 @@ class WeakMaskLoss(nn.Module):
         # A normaliser can only be 0 where its loss sums nothing, so any positive floor is exact.
         n_prop, n_pair, n_point, n_edge = reduce_mean(counts).clamp(min=1e-6).unbind()
         losses: dict[str, torch.Tensor] = {}
-        if self.supervision == "box":
+        if self.supervision != "mask":  # every box-supervised variant (and the box stage) has the projection term
             losses["loss_prj"] = cfg.projection_weight * projection_loss(logits.sigmoid(), bitmasks, n_prop)
+        if self.supervision == "box":
             losses["loss_pairwise"] = cfg.pairwise_weight * warmup_factor(iteration, cfg.warmup_iters) * (
                 (pairwise_loss_map(logits, cfg.pairwise_size, cfg.pairwise_dilation) * pw_weights).sum() / n_pair
             )
         elif self.supervision == "mask":
             # CondInst: dice between the stride-4 mask probabilities and the GT mask, mean over proposals.
             losses["loss_mask"] = self.gt.mask_weight * dice_loss(logits.sigmoid(), gt_cells).sum() / n_prop
-        else:
-            losses["loss_prj"] = cfg.projection_weight * projection_loss(logits.sigmoid(), bitmasks, n_prop)
+        elif self.supervision == "points":
             gl = sample_point_logits(logits[:, None], gt_coords, self.mask_stride)
             losses["loss_gt_point"] = self.gt.point_weight * point_loss(gl, gt_labels, n_pair)
         if point_t is not None:
@@ -209,7 +212,8 @@ class WeakMaskLoss(nn.Module):
         return losses
 
     def _loss_names(self) -> list[str]:
-        names = {"box": ["loss_prj", "loss_pairwise"], "mask": ["loss_mask"], "points": ["loss_prj", "loss_gt_point"]}[self.supervision]
+        names = {"box": ["loss_prj", "loss_pairwise"], "projection": ["loss_prj"], "mask": ["loss_mask"],
+                 "points": ["loss_prj", "loss_gt_point"]}[self.supervision]
         return names + (["loss_point"] if self.pla is not None else []) + (["loss_gcr"] if self.gcr is not None else [])
 
     def _require(self, value: torch.Tensor | None, name: str) -> torch.Tensor:

@@ -6,7 +6,9 @@
   atomic), which ``resume=True`` continues from to the same result as an uninterrupted run;
 - ``log.jsonl``: one line of scalars (losses, learning rate, speed) every ``train.log_interval`` iterations;
 - ``model_final.pt``: the trained model (what evaluation and painting load) and ``train_summary.json``;
-- ``snapshots/model_<iteration>.pt`` every ``train.snapshot_interval`` iterations when set (learning curves).
+- ``snapshots/model_<iteration>.pt`` every ``train.snapshot_interval`` iterations when set (learning curves);
+- ``init_from.json`` when ``train.init_from`` names a checkpoint to start from (its path, sha256, step,
+  variant and commit; also in every checkpoint's ``extra`` and in ``train_summary.json``).
 
 The weak variants never read ground-truth masks: their images come from
 :class:`seg2d.dataset.PreparedImages`. The Table-1 reference variants (``cfg.uses_gt_masks``) get their GT
@@ -25,11 +27,12 @@ import torch
 from tqdm import tqdm
 
 from scenes.config import to_dict
-from scenes.fileio import atomic_write_json
+from scenes.errors import DataError
+from scenes.fileio import atomic_write_json, file_sha256
 from trainbase import distributed
 from trainbase.resume import check_same_config, training_state, truncate_log
 
-from .checkpoint import read_segmenter, save_segmenter
+from .checkpoint import InitRecord, init_from_checkpoint, read_segmenter, save_segmenter
 from .config import Seg2DConfig
 from .data import DataSource, collate
 from .dataset import PreparedImages
@@ -80,6 +83,8 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
         return final
     if not resume and ckpt.is_file():
         raise FileExistsError(f"{ckpt} exists: pass --resume to continue it, or use a new --out")
+    if tc.init_from is not None and not (resume and ckpt.is_file()) and not Path(tc.init_from).is_file():
+        raise DataError(tc.init_from, "train.init_from", "seg2d checkpoint not found")  # before minutes of preparation
     out.mkdir(parents=True, exist_ok=True)
     images = PreparedImages(data, cfg, cache_dir, progress=progress, dist_info=info)
     if cfg.uses_gt_masks:  # reference rows only: the weak variants must never reach the masks file
@@ -88,15 +93,21 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
     model = build_model(cfg).to(dev)
     model.set_compute(resolve_dtype(cfg.compute.precision, dev), cfg.compute.channels_last)
     optimizer = build_optimizer(model, tc)
-    start = 0
+    start, init = 0, None
     if resume and ckpt.is_file():
         saved = read_segmenter(ckpt, dev)
         check_same_config(saved.config, cfg, ckpt)
         model.load_state_dict(saved.model)
         optimizer.load_state_dict(training_state(saved).optimizer)
         start = saved.step
+        init = _resumed_init(saved.extra.get("init_from"), tc.init_from, ckpt)
+    elif tc.init_from is not None:
+        init = init_from_checkpoint(model, tc.init_from, dev)  # model only: the optimizer and schedule start afresh
+    extra = {"variant": cfg.variant, **({"init_from": init.as_dict()} if init is not None else {})}
     if info.is_main:
         atomic_write_json(out / "config.json", to_dict(cfg), indent=1)
+        if init is not None:
+            atomic_write_json(out / "init_from.json", init.as_dict(), indent=1)
         truncate_log(log_path, "iteration", start)
     distributed.barrier()
     net = model
@@ -112,7 +123,8 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
         for it in range(start, stop):
             lr = lr_at(tc, it)
             set_lr(optimizer, lr)
-            plan = batch_plan(tc.seed, it, len(images), tc.batch_size, tc.hflip_prob, info.rank, info.world_size)
+            plan = batch_plan(tc.seed, it + tc.data_offset, len(images), tc.batch_size, tc.hflip_prob, info.rank,
+                              info.world_size)
             batch, sizes, targets = collate([images[i] for i in plan.indices], plan.flips)
             losses = net(batch.to(dev), sizes, [t.to(dev) for t in targets], iteration=it, generator=plan.generators)
             total = sum(losses.values())
@@ -141,11 +153,10 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
             bar.update(1)
             if done % tc.checkpoint_interval == 0 or done == stop:
                 if info.is_main:
-                    save_segmenter(ckpt, model, cfg, {"variant": cfg.variant}, optimizer, done)
+                    save_segmenter(ckpt, model, cfg, extra, optimizer, done)
                 distributed.barrier()
             if tc.snapshot_interval and done % tc.snapshot_interval == 0 and info.is_main:
-                save_segmenter(out / "snapshots" / f"model_{done:06d}.pt", model, cfg, {"variant": cfg.variant},
-                                iteration=done)
+                save_segmenter(out / "snapshots" / f"model_{done:06d}.pt", model, cfg, extra, iteration=done)
     finally:
         bar.close()
         if log is not None:
@@ -154,13 +165,29 @@ def _train(cfg, data, out, info, resume, dev, cache_dir, progress, max_steps) ->
     if stop < tc.iterations:
         return ckpt
     if info.is_main:
-        save_segmenter(final, model, cfg, {"variant": cfg.variant}, iteration=tc.iterations)
+        save_segmenter(final, model, cfg, extra, iteration=tc.iterations)
         atomic_write_json(out / "train_summary.json", {
             "variant": cfg.variant, "uses_gt_masks": cfg.uses_gt_masks, "seed": tc.seed, "iterations": tc.iterations, "resumed_from": start,
             "wall_s_this_call": round(wall, 1), "images_per_s": round((stop - start) * tc.batch_size / max(wall, 1e-9), 3),
             "train_images": len(images), "train_boxes": images.num_boxes, "world_size": info.world_size,
             "device": str(dev), "compute_dtype": str(model.compute_dtype).removeprefix("torch."),
             "torch_threads": torch.get_num_threads(), "host": platform.node(),
-            "cpu_count": os.cpu_count(), "data": to_dict(data)}, indent=1)
+            "cpu_count": os.cpu_count(), "data": to_dict(data),
+            "init_from": None if init is None else init.as_dict()}, indent=1)
     distributed.barrier()
     return final
+
+
+def _resumed_init(recorded: dict | None, init_from: str | None, ckpt: Path) -> InitRecord | None:
+    """The start record a resumed run carries on. Resuming needs nothing from the source file (the weights are
+    in the checkpoint), but a source that now holds other weights means the run's start was replaced (say, a
+    retrained box stage): continuing would mix two starts under one record, so that is refused."""
+    if init_from is None:
+        return None
+    if recorded is None:
+        raise DataError(ckpt, "extra.init_from", "missing: this checkpoint was not started from train.init_from")
+    record = InitRecord(**recorded)
+    if Path(record.path).is_file() and file_sha256(record.path) != record.sha256:
+        raise DataError(record.path, "sha256", f"changed since {ckpt.parent} started from it (was {record.sha256[:12]}"
+                                               f"...): use a new --out to start from the new weights")
+    return record

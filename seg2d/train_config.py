@@ -21,6 +21,13 @@ class TrainConfig:
     The learning rate ramps linearly from ``lr * warmup_factor`` to ``lr`` over ``warmup_iters``, then
     follows ``schedule``: "cosine" decays to ``lr * min_lr_factor`` at ``iterations``; "step" multiplies by
     ``gamma`` at each of ``steps``. ``batch_size`` is the global batch (split evenly over DDP workers).
+
+    ``init_from`` (a seg2d checkpoint path) starts the run from that run's model weights: the model only,
+    with a fresh optimizer and schedule at iteration 0 (``seg2d.checkpoint.init_from_checkpoint``; the
+    file's sha256 is recorded in the run). ``data_offset`` shifts the data stream alone: iteration ``it``
+    trains on the images, flips and point draws of iteration ``it + data_offset`` (``seg2d.schedule.batch_plan``),
+    so a fine-tune of a ``data_offset``-iteration stage sees the batches an end-to-end run would see next,
+    while its learning rate and loss warm-ups start afresh.
     """
 
     iterations: int = 2000
@@ -41,6 +48,8 @@ class TrainConfig:
     snapshot_interval: int = 0  # also keep the weights every N iterations (snapshots/, for learning curves); 0: off
     log_interval: int = 10
     seed: int = 0
+    init_from: str | None = None  # a seg2d checkpoint whose model weights start this run
+    data_offset: int = 0
 
     def __post_init__(self) -> None:
         require(self.iterations >= 1, "iterations", f"must be >= 1, got {self.iterations!r}")
@@ -63,6 +72,9 @@ class TrainConfig:
         require(self.snapshot_interval >= 0, "snapshot_interval", "must be >= 0")
         require(self.log_interval >= 1, "log_interval", "must be >= 1")
         require(self.seed >= 0, "seed", "must be >= 0")
+        require(self.init_from is None or (isinstance(self.init_from, str) and self.init_from.strip() != ""),
+                "init_from", f"must be a checkpoint path or null, got {self.init_from!r}")
+        require(self.data_offset >= 0, "data_offset", f"must be >= 0, got {self.data_offset!r}")
 
 
 @dataclass(frozen=True)

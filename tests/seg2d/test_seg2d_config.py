@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from seg2d.config import REFERENCE_VARIANTS, VARIANTS, ConfigError, Seg2DConfig
+from seg2d.config import ALL_VARIANTS, REFERENCE_VARIANTS, STAGE_VARIANTS, VARIANTS, ConfigError, Seg2DConfig
 from seg2d.config_io import config_from_dict, config_to_dict, load_config
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "seg2d"
@@ -53,6 +53,19 @@ def test_weak_variants_read_no_gt_masks():
     assert not any(c.uses_gt_masks for c in cfgs) and {c.mask_supervision for c in cfgs} == {"box"}
 
 
+def test_the_box_stage_yaml_is_boxinst_with_the_projection_term_alone():
+    cfg, base = load_config(CONFIGS / "box_stage.yaml"), load_config(CONFIGS / "boxinst.yaml")
+    assert cfg.variant == "box_stage" and cfg.variant in STAGE_VARIANTS and cfg.variant not in ALL_VARIANTS
+    assert cfg.mask_supervision == "projection" and not (cfg.uses_gt_masks or cfg.needs_lidar_labels)
+    assert cfg.boxinst.projection_weight == base.boxinst.projection_weight
+    # Every variant's weights load from it and see the same images: one model, data and schedule, whose
+    # length the ablation script sets.
+    assert (cfg.input, cfg.backbone, cfg.fpn, cfg.fcos, cfg.condinst, cfg.compute, cfg.data) == (
+        base.input, base.backbone, base.fpn, base.fcos, base.condinst, base.compute, base.data)
+    assert cfg.train == dataclasses.replace(base.train, iterations=cfg.train.iterations)
+    assert cfg.train.init_from is None and cfg.train.data_offset == 0
+
+
 def test_the_lwsis_yaml_uses_the_paper_gcr_rule():
     cfg = load_config(CONFIGS / "lwsis.yaml")
     assert (cfg.gcr.mode, cfg.gcr.w_img, cfg.gcr.w_geo, cfg.gcr.tau) == ("combined", 0.15, 0.2, 0.3)
@@ -71,6 +84,9 @@ def test_the_lwsis_yaml_uses_the_paper_gcr_rule():
     ({"variant": "boxinst_gcr_img", "gcr": {"mode": "combined"}}, "gcr.tau"),
     ({"variant": "maskrcnn"}, "variant"),
     ({"condinst": {"mask_branch_levels": ["p4"]}}, "condinst.mask_branch_levels"),
+    ({"train": {"init_from": ""}}, "train.init_from"),
+    ({"train": {"data_offset": -1}}, "train.data_offset"),
+    ({"variant": "box_stage", "losses": {"mask": "box"}}, "losses.mask"),  # the stage has no pairwise term
 ])
 def test_bad_values_name_the_key(data, key):
     with pytest.raises(ConfigError) as err:

@@ -1,5 +1,6 @@
-"""No weak variant's training opens the ground-truth masks file; evaluation does (the guard's positive
-control), and so do the Table-1 reference variants, through seg2d.supervision only."""
+"""No weak variant's training opens the ground-truth masks file, nor does the shared box stage's (every one
+that claims no masks); evaluation does (the guard's positive control), and so do the Table-1 reference
+variants, through seg2d.supervision only."""
 from __future__ import annotations
 
 import builtins
@@ -13,7 +14,7 @@ import pytest
 
 import seg2d.supervision
 from scenes.masks import masks_path
-from seg2d.config import VARIANTS
+from seg2d.config import STAGE_VARIANTS, VARIANTS
 from seg2d.data import DataSource
 from seg2d.evaluate import evaluate
 from seg2d.train import train
@@ -59,7 +60,7 @@ def guarded_world(seg2d_tiny_world, tmp_path, monkeypatch):
     return root, hidden, attempts
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
+@pytest.mark.parametrize("variant", (*VARIANTS, *STAGE_VARIANTS))
 def test_training_never_opens_ground_truth_masks(guarded_world, tmp_path, variant):
     root, hidden, attempts = guarded_world
     cfg = tiny_train_config(variant, ("train.iterations=2",))
