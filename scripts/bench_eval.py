@@ -152,8 +152,11 @@ t0 = time.perf_counter()
 import det3d.eval
 t_import = time.perf_counter() - t0
 numba_after_import = "numba" in sys.modules
-sys.path.insert(0, {scripts!r})
-from bench_eval import make_split
+import importlib.util
+spec = importlib.util.spec_from_file_location("bench_eval", {script!r})
+bench = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(bench)
+make_split = bench.make_split
 gt, pred = make_split({samples}, {seed})
 if {numba_warm}:
     import numba
@@ -174,7 +177,7 @@ print(json.dumps({{"import": t_import, "first": t_first, "warm": sorted(warm)[1]
 
 def cold_trial(samples: int, seed: int, numba_warm: bool) -> dict:
     """Import, first-call and warm times of the metric in one fresh interpreter."""
-    code = _COLD_CHILD.format(scripts=str(Path(__file__).resolve().parent), samples=samples, seed=seed,
+    code = _COLD_CHILD.format(script=str(Path(__file__).resolve()), samples=samples, seed=seed,
                               numba_warm=numba_warm)
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
