@@ -39,7 +39,9 @@ gcr:
   w_geo: 0.2
   tau_img: 0.3
   tau_geo: 0.5
-  loss_weight: 1.0
+  # 0.1 (= PLA's point-loss weight), chosen on the held-out training scenes 10-11 against 1.0: at 1.0 GCR
+  # cost 3 points of held-out box AP (docs/BENCHMARKS.md, "GCR loss weight on the held-out scenes").
+  loss_weight: 0.1
   warmup_iters: 300
   max_inside: 100
   max_outside: 100
