@@ -7,9 +7,16 @@
   writing into one store; the manifest is updated under a file lock when a shard starts and ends.
 - Workers: ``workers=K`` paints in K spawned processes (numba's threads split between them); 0 paints in
   this process. Only this process writes the journal, one line per finished sample.
+- Pipeline (``workers=0``, ``pipeline=True``, the default): a reader thread loads sample k+1 (its sweeps, and
+  whatever the source's optional ``prepare(sample)`` reads ahead, e.g. the segmenter's camera images) and a
+  writer thread writes sample k-1 (file, then journal line) while sample k is painted in this thread
+  (``painting.pipeline``: bounded queues of one). The store is byte-identical to the sequential path's
+  (``pipeline=False``); a reading error is raised here as it was raised there (a ``DataError`` names the
+  file), after the samples before it are written.
 """
 from __future__ import annotations
 
+import functools
 import json
 import multiprocessing as mp
 import os
@@ -23,6 +30,7 @@ from tqdm import tqdm
 
 from painting.config import PaintConfig
 from painting.paint import paint_with_config, set_threads
+from painting.pipeline import BackgroundWriter, Prefetcher
 from painting.sources import ScoreSource
 from painting.store import (JOURNAL_DIR, MANIFEST, _read_manifest, empty_samples, make_header, merged_samples,
                             remove_stale_temporaries, store_lock, write_manifest, write_sample_file)
@@ -84,7 +92,8 @@ class _Dataset:
 class PaintJob:
     """source_factory builds the score source (in each worker process too), so it must pickle: e.g.
     ``functools.partial(DirectorySource, path)``. ``throttle_s`` sleeps after each sample (gentle on a
-    shared machine; the kill/resume test uses it to stop a job mid-run)."""
+    shared machine; the kill/resume test uses it to stop a job mid-run). ``pipeline``: with ``workers=0``,
+    read ahead and write behind in threads (module docstring); False paints strictly one sample at a time."""
 
     dataset: DatasetSpec
     out: str
@@ -94,6 +103,7 @@ class PaintJob:
     shard: tuple[int, int] = (0, 1)
     progress: bool = True
     throttle_s: float = 0.0
+    pipeline: bool = True
 
     def __post_init__(self):
         i, n = self.shard
@@ -132,6 +142,15 @@ def _init_worker(job: PaintJob, chash: str, threads: int | None) -> None:
     _WORKER.update(job=job, chash=chash, dataset=job.dataset.open(), source=job.source_factory())
 
 
+def load_for_painting(dataset: "_Dataset", source: ScoreSource, token: str) -> Sample:
+    """The sample, with what the source reads ahead (its optional ``prepare(sample)``) already read."""
+    sample = dataset.load(token)
+    prepare = getattr(source, "prepare", None)
+    if prepare is not None:
+        prepare(sample)
+    return sample
+
+
 def _paint_one(token: str) -> dict[str, Any]:
     w = _WORKER
     sample = w["dataset"].load(token)
@@ -143,6 +162,22 @@ def _paint_one(token: str) -> dict[str, Any]:
 
 
 # -------------------------------------------------------------------------------- driver
+
+def _paint_pipelined(job: PaintJob, chash: str, dataset: "_Dataset", source: ScoreSource, todo: list[str],
+                     record: Callable[[dict[str, Any]], None]) -> None:
+    """Paint ``todo`` in this thread, reading ahead and writing behind in two threads (module docstring)."""
+    def write(item: tuple[str, np.ndarray]) -> None:
+        token, painted = item
+        record(write_sample_file(job.out, token, painted, chash))
+
+    with Prefetcher(functools.partial(load_for_painting, dataset, source), todo) as samples, \
+            BackgroundWriter(write) as writer:
+        for token, sample in samples:
+            writer.put((token, paint_sample(sample, source, job.paint)))
+            del sample   # let the images and sweeps go while the next sample is painted
+            if job.throttle_s > 0:
+                time.sleep(job.throttle_s)
+
 
 def _shard_tokens(tokens: list[str], shard: tuple[int, int]) -> list[str]:
     i, n = shard
@@ -225,7 +260,9 @@ def run_job(job: PaintJob) -> JobReport:
         bar.update(1)
 
     try:
-        if job.workers == 0 or len(todo) <= 1:
+        if (job.workers == 0 or len(todo) <= 1) and job.pipeline and todo:
+            _paint_pipelined(job, chash, dataset, source, todo, record)
+        elif job.workers == 0 or len(todo) <= 1:
             _WORKER.update(job=job, chash=chash, dataset=dataset, source=source)
             for token in todo:
                 record(_paint_one(token))

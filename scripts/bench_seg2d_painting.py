@@ -17,6 +17,17 @@ process, one sample at a time, alternating so machine load hits both alike:
 Prints one JSON object: seconds per sample (median) of each, the speed-ups, the machine load, the largest
 score difference between the reference and ours at the image resolution, and the share of painted points
 whose top channel matches the reference's.
+
+``--end-to-end`` times instead the painting job itself (``painting.job.run_job``: reading the 10 sweeps and 6
+JPEGs, inference, painting, writing the store) on the first ``--samples`` validation samples (a contiguous
+shard), with one ``SegmenterPaintSource`` (``--min-score``) built once: the sequential path
+(``pipeline=False``) against the pipelined one (reader and writer threads), alternating ``--repeats`` times,
+each into a fresh store, after a 2-sample warm-up; it checks that all the stores hold the same bytes. It
+also times each stage of the sequential path on the same samples (load + image decode, score maps, paint,
+write) and counts the detections the segmenter keeps per image (time grows with them).
+
+    .venv/bin/python scripts/bench_seg2d_painting.py --end-to-end --ckpt CKPT --data runs/benchmark/world \
+        --samples 20 --threads 2 --min-score 0.2 [--repeats 2] [--work runs/paint_speed/bench]
 """
 from __future__ import annotations
 
@@ -66,7 +77,12 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=12)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--min-score", type=float, default=0.3)
+    ap.add_argument("--end-to-end", action="store_true", help="time painting.job.run_job, sequential vs pipelined")
+    ap.add_argument("--repeats", type=int, default=2, help="--end-to-end: runs of each path, alternating")
+    ap.add_argument("--work", default=None, help="--end-to-end: folder for the stores (default: a temporary one)")
     args = ap.parse_args(argv)
+    if args.end_to_end:
+        return _end_to_end(args)
 
     import torch
 
@@ -121,6 +137,98 @@ def main(argv=None) -> int:
         "speedup_vs_reference": {k: med["reference"] / v for k, v in med.items() if k != "reference"},
         "max_abs_score_diff_ours_image_all_vs_reference": diff,
         "top_channel_agreement_with_reference": {k: a / max(b, 1) for k, (a, b) in same.items()}, "load_before": load_before, "load_after": os.getloadavg(),
+    }, indent=1))
+    return 0
+
+
+def _tree_digest(root) -> str:
+    import hashlib
+    from pathlib import Path
+
+    h = hashlib.sha256()
+    for p in sorted(Path(root).rglob("*")):
+        if p.is_file():
+            h.update(str(p.relative_to(root)).encode() + b"\0" + p.read_bytes())
+    return h.hexdigest()
+
+
+def _end_to_end(args) -> int:
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    import torch
+
+    from painting.config import load_paint_config
+    from painting.job import DatasetSpec, PaintJob, _shard_tokens, load_for_painting, run_job
+    from painting.paint import paint_with_config, set_threads
+    from painting.store import write_sample_file
+    from painting.views import views_from_sample
+    from seg2d.inference import predict
+    from seg2d.paint_source import SegmenterPaintSource
+
+    torch.set_num_threads(args.threads)
+    set_threads(args.threads)
+    spec = DatasetSpec(args.data, args.version, args.split, nsweeps=10)
+    dataset = spec.open()
+    n_total = len(dataset.tokens)
+    shard = (0, max(1, round(n_total / args.samples)))
+    src = SegmenterPaintSource(args.ckpt, min_score=args.min_score)
+    cfg = load_paint_config()
+    work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="paint_e2e_"))
+    if work.exists():
+        shutil.rmtree(work)
+    work.mkdir(parents=True)
+
+    def job(out, pipeline, shard_=shard):
+        return PaintJob(spec, str(out), cfg, lambda: src, shard=shard_, progress=False, pipeline=pipeline)
+
+    load_before = os.getloadavg()
+    run_job(job(work / "warmup", False, (0, max(1, n_total // 2))))   # oneDNN primitives, numba, page cache
+    # stage times of the sequential path (its own pass over the same samples)
+    mine = _shard_tokens(dataset.tokens, shard)
+    stages = {"load_and_decode": [], "score_maps": [], "paint": [], "write": []}
+    detections = []
+    for token in mine:
+        t0 = time.perf_counter()
+        sample = load_for_painting(dataset, src, token)
+        t1 = time.perf_counter()
+        maps = src.score_maps(sample)
+        t2 = time.perf_counter()
+        painted = paint_with_config(sample.points, views_from_sample(sample, maps), cfg).painted
+        t3 = time.perf_counter()
+        write_sample_file(work / "stages", token, painted, "stages")
+        t4 = time.perf_counter()
+        for k, v in zip(stages, (t1 - t0, t2 - t1, t3 - t2, t4 - t3)):
+            stages[k].append(v)
+        if len(detections) < 30:
+            raws = predict(src.seg.model, [sample.cameras[n].image for n in sample.cameras], src.seg.input_scale,
+                           src.seg.min_score)
+            detections += [len(r.detections.scores) for r in raws]
+    runs = {"sequential": [], "pipelined": []}
+    cpu = {"sequential": [], "pipelined": []}   # process CPU seconds (all threads) per sample
+    loads = []
+    digests = set()
+    for r in range(args.repeats):
+        for name in (("sequential", "pipelined") if r % 2 == 0 else ("pipelined", "sequential")):
+            out = work / f"{name}{r}"
+            c0 = time.process_time()
+            rep = run_job(job(out, name == "pipelined"))
+            cpu[name].append((time.process_time() - c0) / rep.painted)
+            runs[name].append(rep.painted / rep.seconds)
+            loads.append((name, os.getloadavg()[0]))
+            digests.add(_tree_digest(out))
+    med = {k: float(np.median(v)) for k, v in runs.items()}
+    print(json.dumps({
+        "checkpoint": args.ckpt, "samples": len(mine), "threads": args.threads, "min_score": args.min_score,
+        "samples_per_s_runs": runs, "samples_per_s_median": med, "pipelined_over_sequential": med["pipelined"] / med["sequential"],
+        "stores_identical": len(digests) == 1,
+        "cpu_s_per_sample_runs": cpu, "load_1min_after_each_run": loads,
+        "sequential_stage_s_per_sample_median": {k: float(np.median(v)) for k, v in stages.items()},
+        "sequential_stage_s_per_sample_sum": float(sum(np.median(v) for v in stages.values())),
+        "detections_per_image": {"mean": float(np.mean(detections)), "min": int(min(detections)),
+                                 "max": int(max(detections)), "images": len(detections)},
+        "load_before": load_before, "load_after": os.getloadavg(), "work": str(work),
     }, indent=1))
     return 0
 

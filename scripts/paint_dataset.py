@@ -2,7 +2,8 @@
 """Paint every sample of a split with camera class scores and write a painted store (painting.store).
 
     scripts/paint_dataset.py --data DIR --version V --split S (--seg CKPT | --oracle | --scores DIR) --out DIR
-        [--nsweeps 10] [--min-distance 1.0] [--workers K] [--shard i/n] [--config configs/painting/default.yaml]
+        [--nsweeps 10] [--min-distance 1.0] [--workers K] [--no-pipeline] [--shard i/n]
+        [--config configs/painting/default.yaml]
         [--set occlusion.enabled=true] [--preview PNG [--preview-token TOKEN]]
 
 Score sources: --seg a seg2d checkpoint (seg2d.paint_source.SegmenterPaintSource, torch; --seg-min-score paints only
@@ -90,6 +91,10 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu", help="seg2d device (cpu or cuda)")
     ap.add_argument("--preview", metavar="PNG", help="write a PNG overlay of one painted sample")
     ap.add_argument("--preview-token", help="sample token to preview (default: the split's first)")
+    ap.add_argument("--no-pipeline", action="store_true",
+                    help="with --workers 0, paint strictly one sample at a time (default: a reader thread loads "
+                         "the next sample and a writer thread writes the previous one while one is painted; "
+                         "the same store bytes)")
     ap.add_argument("--throttle", type=float, default=0.0, help="seconds to sleep after each sample")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
@@ -114,7 +119,8 @@ def main(argv=None) -> int:
         else:
             factory = functools.partial(DirectorySource, args.scores)
         job = PaintJob(spec, args.out, cfg, factory, workers=args.workers, shard=parse_shard(args.shard),
-                       progress=not args.quiet, throttle_s=args.throttle)
+                       progress=not args.quiet, throttle_s=args.throttle,
+                       pipeline=not args.no_pipeline)
         report = run_job(job)
         summary = {"out": str(Path(args.out).resolve()), "samples": report.total, "shard_samples": report.shard_tokens,
                    "skipped": report.skipped, "painted": report.painted, "config_hash": report.config_hash,

@@ -1,7 +1,8 @@
 """A seg2d checkpoint as painting's score source (``painting.sources.ScoreSource``), satisfied structurally.
 
 painting never imports seg2d or torch, and seg2d does not import painting: this class simply has the two
-methods painting calls, ``score_maps(sample)`` and ``describe()``. Scripts and the experiment recipe
+methods painting calls, ``score_maps(sample)`` and ``describe()`` (and the optional ``prepare(sample)``,
+which painting's job calls in its reader thread). Scripts and the experiment recipe
 build it; painting's job runs it (one per worker process).
 """
 from __future__ import annotations
@@ -48,6 +49,12 @@ class SegmenterPaintSource:
         if self.seg.min_score > 0:  # only then, so stores painted before the option keep their hash
             out["min_score"] = self.seg.min_score
         return out
+
+    def prepare(self, sample: Sample) -> None:
+        """Decode the sample's camera images now (painting's job calls this in its reader thread, ahead of
+        ``score_maps``; ``cv2.imdecode`` releases the GIL, so it overlaps with the previous sample's forward)."""
+        for cam in sample.cameras.values():
+            cam.image
 
     def score_maps(self, sample: Sample) -> Mapping[str, np.ndarray]:
         """{camera name: (NUM_SCORE_CHANNELS, H, W) float32} for every camera of the sample, one forward."""

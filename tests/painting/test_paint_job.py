@@ -192,3 +192,88 @@ def test_directory_source_errors(world, tmp_path):
     with pytest.raises(DataError, match=r"\(11, h, w\)"):
         DirectorySource(broken).score_maps(sample)
     assert set(src.score_maps(sample)) == set(sample.cameras)
+
+
+# ------------------------------------------------------------------------ the pipelined job (reader/writer threads)
+
+class _ImageReadingSource(DirectorySource):
+    """A directory source that, like the segmenter's, reads the camera images ahead (``prepare``)."""
+
+    def prepare(self, sample):
+        for cam in sample.cameras.values():
+            cam.image
+
+
+def _run_with_deadline(job: PaintJob, seconds: float = 120.0):
+    """run_job in a thread: a hang fails the test instead of blocking it; returns the report or raises."""
+    import threading
+    box: dict = {}
+
+    def target():
+        try:
+            box["report"] = run_job(job)
+        except BaseException as e:
+            box["error"] = e
+    t = threading.Thread(target=target, daemon=True)
+    t.start()
+    t.join(seconds)
+    assert not t.is_alive(), f"run_job did not return within {seconds} s"
+    if "error" in box:
+        raise box["error"]
+    return box["report"]
+
+
+def test_pipelined_and_sequential_jobs_write_the_same_store(world, tmp_path):
+    root, scores, ref = world
+    seq = _run_with_deadline(_job(root, scores, tmp_path / "seq", pipeline=False))
+    pipe = _run_with_deadline(_job(root, scores, tmp_path / "pipe", pipeline=True))
+    images = _run_with_deadline(PaintJob(DatasetSpec(str(root), VERSION, None, 10, 1.0), str(tmp_path / "img"),
+                                         PaintConfig(), functools.partial(_ImageReadingSource, str(scores)),
+                                         progress=False, pipeline=True))
+    order = NuScenesReader(root, VERSION, nsweeps=1).sample_tokens
+    for report in (seq, pipe, images):
+        assert report.painted == 10 and report.tokens_painted == order
+    assert _tree(tmp_path / "seq") == _tree(tmp_path / "pipe") == _tree(tmp_path / "img") == _tree(ref)
+
+
+def test_pipelined_reader_error_names_the_file_and_resumes(world, tmp_path):
+    root, scores, ref = world
+    data = tmp_path / "data"
+    shutil.copytree(root, data)
+    reader = NuScenesReader(data, VERSION, nsweeps=1)
+    bad = reader[4].lidar_path                              # the fifth sample's keyframe sweep
+    good = bad.read_bytes()
+    bad.write_bytes(good[:-3])                              # not a whole number of points
+    out = tmp_path / "store"
+    with pytest.raises(DataError, match=bad.name):
+        _run_with_deadline(_job(data, scores, out))
+    store = PaintedStore(out)                               # the four before it are written, and journalled
+    assert store.tokens == reader.sample_tokens[:4]
+    bad.write_bytes(good)
+    again = _run_with_deadline(_job(data, scores, out))
+    assert again.skipped == 4 and again.painted == 6
+    assert {k: v for k, v in _tree(out).items() if k != "manifest.json"} == \
+        {k: v for k, v in _tree(ref).items() if k != "manifest.json"}   # the manifest names the other dataroot
+
+
+def test_pipelined_image_error_names_the_file(world, tmp_path):
+    root, scores, _ = world
+    data = tmp_path / "data"
+    shutil.copytree(root, data)
+    jpeg = NuScenesReader(data, VERSION, nsweeps=1)[2].cameras["CAM_FRONT_LEFT"].path
+    jpeg.write_bytes(jpeg.read_bytes()[:-200])              # truncated: no end-of-image marker
+    job = PaintJob(DatasetSpec(str(data), VERSION, None, 10, 1.0), str(tmp_path / "store"), PaintConfig(),
+                   functools.partial(_ImageReadingSource, str(scores)), progress=False)
+    with pytest.raises(DataError, match=rf"{jpeg.name}.*truncated JPEG"):
+        _run_with_deadline(job)
+    assert len(PaintedStore(tmp_path / "store").tokens) == 2
+
+
+def test_pipelined_writer_error_is_raised(world, tmp_path):
+    root, scores, _ = world
+    out = tmp_path / "store"
+    third = NuScenesReader(root, VERSION, nsweeps=1).sample_tokens[2]
+    (out / "samples" / f"{third}.npy").mkdir(parents=True)   # the rename onto it fails
+    with pytest.raises(OSError):
+        _run_with_deadline(_job(root, scores, out))
+    assert len(PaintedStore(out).tokens) == 2

@@ -86,3 +86,28 @@ def test_segmenter_paint_source_is_painting_s_score_source(tiny_world_root, tmp_
     assert all((conf[n][0] >= maps[n][0] - 1e-6).all() for n in maps)
     painted = paint_sample(sample, every, load_paint_config())
     assert painted.shape == (len(sample.points), 16)
+
+
+def test_seg_store_is_the_same_pipelined_and_sequential(tiny_world_root, tmp_path, capsys):
+    """scripts/paint_dataset.py --seg: the reader thread decodes the images ahead (SegmenterPaintSource.prepare)
+    and a writer thread writes behind; the store's bytes equal those of --no-pipeline."""
+    torch = pytest.importorskip("torch")
+    from seg2d.checkpoint import save_segmenter
+    from seg2d.config_io import load_config
+    from seg2d.model import build_model
+
+    torch.manual_seed(0)
+    cfg = load_config(REPO / "configs" / "seg2d" / "boxinst.yaml",
+                      ["backbone.kind=resnet", "backbone.norm=gn", "backbone.imagenet=false", "backbone.freeze_blocks=0",
+                       "backbone.depth=10", "backbone.width=8", "fpn.channels=16",
+                       "fcos.num_convs=1", "fcos.score_thresh=0.0", "input.scale=0.25"])
+    ckpt = tmp_path / "seg.pt"
+    save_segmenter(ckpt, build_model(cfg), cfg)
+    trees = []
+    for extra in (["--no-pipeline"], []):
+        out = tmp_path / f"store{len(trees)}"
+        rc = load_script("paint_dataset").main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT,
+                                                "--seg", str(ckpt), "--out", str(out), "--quiet", *extra])
+        assert rc == 0 and json.loads(capsys.readouterr().out.strip().splitlines()[-1])["painted"] == 3
+        trees.append({str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()})
+    assert trees[0] == trees[1] and len(trees[0]) == 5     # .lock, manifest, 3 samples

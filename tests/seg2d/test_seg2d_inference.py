@@ -42,6 +42,29 @@ def test_score_rule_on_overlapping_instances():
     assert at(1, 1)[0].item() == pytest.approx(1.0)
 
 
+def test_per_class_max_equals_scatter_reduce_exactly():
+    """combine_scores takes the per-class max by segments; it must equal the scatter_reduce_ form bit for bit."""
+    g = torch.Generator().manual_seed(0)
+    n, h, w = 150, 12, 20
+    probs = torch.rand(n, h, w, generator=g)
+    probs[::7] = 0.0                                   # some all-zero masks
+    scores = torch.rand(n, generator=g)
+    classes = torch.randint(0, 10, (n,), generator=g)
+    classes[classes == 3] = 4                          # a class with no instance
+    raw = _raw(probs.numpy(), scores.tolist(), classes.tolist(), image_size=(4 * h, 4 * w))
+    vals = scores[:, None] * probs.reshape(n, -1)
+    per_class = torch.zeros(10, h * w).scatter_reduce_(0, classes[:, None].expand_as(vals), vals, reduce="amax",
+                                                       include_self=True)
+    # the rest of the rule, as combine_scores applies it after the per-class max
+    from seg2d.inference import _to_image_frame_separable
+    per_class = _to_image_frame_separable(per_class.reshape(10, h, w), 4, (4 * h, 4 * w), (4 * h, 4 * w)).clamp(0, 1)
+    fg = per_class.sum(dim=0, keepdim=True)
+    denom = fg.clamp(min=1.0)
+    want = torch.cat(((1.0 - fg).clamp(min=0.0) / denom, per_class / denom))
+    got = combine_scores(raw, 10, (4 * h, 4 * w))
+    assert torch.equal(got, want) and (got[3 + 1] == 0).all()   # channel 0 is the background
+
+
 def test_no_instances_means_all_background():
     raw = _raw(np.zeros((0, 2, 2), np.float32), [], [])
     m = combine_scores(raw, 10, (8, 8))
