@@ -50,17 +50,12 @@ def test_seg_missing_checkpoint_is_a_clear_error(tiny_world_root, tmp_path, caps
     assert rc == 2 and "checkpoint not found" in capsys.readouterr().err
 
 
-def test_segmenter_paint_source_is_painting_s_score_source(tiny_world_root, tmp_path):
-    """The library adapter (seg2d.paint_source) satisfies painting's protocol without importing painting."""
-    torch = pytest.importorskip("torch")
-    from painting.job import paint_sample
-    from painting.config import load_paint_config
-    from painting.sources import ScoreSource
-    from scenes import NuScenesReader
+def _tiny_checkpoint(tmp_path):
+    """An untrained, small ResNet-10 segmenter at input.scale 0.25 that keeps every detection."""
+    import torch
     from seg2d.checkpoint import save_segmenter
     from seg2d.config_io import load_config
     from seg2d.model import build_model
-    from seg2d.paint_source import SegmenterPaintSource
 
     torch.manual_seed(0)
     cfg = load_config(REPO / "configs" / "seg2d" / "boxinst.yaml",
@@ -69,6 +64,19 @@ def test_segmenter_paint_source_is_painting_s_score_source(tiny_world_root, tmp_
                        "fcos.num_convs=1", "fcos.score_thresh=0.0", "input.scale=0.25"])
     ckpt = tmp_path / "seg.pt"
     save_segmenter(ckpt, build_model(cfg), cfg)
+    return ckpt
+
+
+def test_segmenter_paint_source_is_painting_s_score_source(tiny_world_root, tmp_path):
+    """The library adapter (seg2d.paint_source) satisfies painting's protocol without importing painting."""
+    pytest.importorskip("torch")
+    from painting.job import paint_sample
+    from painting.config import load_paint_config
+    from painting.sources import ScoreSource
+    from scenes import NuScenesReader
+    from seg2d.paint_source import SegmenterPaintSource
+
+    ckpt = _tiny_checkpoint(tmp_path)
     sample = NuScenesReader(tiny_world_root, VERSION, VAL_SPLIT, nsweeps=1)[0]
     every, confident = SegmenterPaintSource(ckpt), SegmenterPaintSource(ckpt, min_score=0.5)
     assert isinstance(every, ScoreSource)
@@ -91,18 +99,8 @@ def test_segmenter_paint_source_is_painting_s_score_source(tiny_world_root, tmp_
 def test_seg_store_is_the_same_pipelined_and_sequential(tiny_world_root, tmp_path, capsys):
     """scripts/paint_dataset.py --seg: the reader thread decodes the images ahead (SegmenterPaintSource.prepare)
     and a writer thread writes behind; the store's bytes equal those of --no-pipeline."""
-    torch = pytest.importorskip("torch")
-    from seg2d.checkpoint import save_segmenter
-    from seg2d.config_io import load_config
-    from seg2d.model import build_model
-
-    torch.manual_seed(0)
-    cfg = load_config(REPO / "configs" / "seg2d" / "boxinst.yaml",
-                      ["backbone.kind=resnet", "backbone.norm=gn", "backbone.imagenet=false", "backbone.freeze_blocks=0",
-                       "backbone.depth=10", "backbone.width=8", "fpn.channels=16",
-                       "fcos.num_convs=1", "fcos.score_thresh=0.0", "input.scale=0.25"])
-    ckpt = tmp_path / "seg.pt"
-    save_segmenter(ckpt, build_model(cfg), cfg)
+    pytest.importorskip("torch")
+    ckpt = _tiny_checkpoint(tmp_path)
     trees = []
     for extra in (["--no-pipeline"], []):
         out = tmp_path / f"store{len(trees)}"
