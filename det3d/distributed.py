@@ -4,7 +4,7 @@
 Why the custom BatchNorm: the DDP check demands that W processes on B/W samples each train exactly
 like one process on B. Per-process BatchNorm sees different statistics, and torch's SyncBatchNorm
 refuses CPU tensors, so :class:`GlobalBatchNorm` all-reduces sum, sum of squares and count through
-``torch.distributed.nn.functional.all_reduce`` (differentiable: its backward all-reduces the gradient).
+:func:`trainbase.distributed.differentiable_sum` (its backward all-reduces the gradient).
 With one process it is plain ``F.batch_norm``.
 """
 from __future__ import annotations
@@ -13,7 +13,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from trainbase.distributed import world_size
+from trainbase.distributed import differentiable_sum, world_size
 
 __all__ = ["GlobalBatchNorm"]
 
@@ -36,11 +36,10 @@ class GlobalBatchNorm(nn.Module):
         if not self.training or world_size() == 1:
             return F.batch_norm(x, self.running_mean, self.running_var, self.weight, self.bias,
                                 self.training, self.momentum, self.eps)
-        from torch.distributed.nn.functional import all_reduce
         c = self.num_features
         dims = [0] + list(range(2, x.dim()))
         count = torch.tensor([x.numel() / c], dtype=x.dtype, device=x.device)
-        stats = all_reduce(torch.cat([x.sum(dims), (x * x).sum(dims), count]))   # [2C + 1]
+        stats = differentiable_sum(torch.cat([x.sum(dims), (x * x).sum(dims), count]))   # [2C + 1]
         n = stats[-1]
         mean = stats[:c] / n
         var = (stats[c:2 * c] / n - mean * mean).clamp_min(0)

@@ -14,8 +14,8 @@ import torch.distributed as dist
 
 from scenes.config import ConfigError
 
-__all__ = ["DistInfo", "barrier", "broadcast_object", "cleanup", "global_sum", "is_distributed", "reduce_mean",
-           "setup", "training_device", "world_size"]
+__all__ = ["DistInfo", "barrier", "broadcast_object", "cleanup", "differentiable_sum", "global_sum", "is_distributed",
+           "reduce_mean", "setup", "training_device", "world_size"]
 
 T = TypeVar("T")
 
@@ -105,6 +105,32 @@ def global_sum(t: torch.Tensor) -> torch.Tensor:
     t = t.detach().clone()
     dist.all_reduce(t)
     return t
+
+
+class _SumOverRanks(torch.autograd.Function):
+    """out = sum over ranks of x; every rank's out depends on every rank's x, so d loss / d x on a rank is
+    the sum over ranks of d loss / d out: the backward is the same all-reduce."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        out = x.clone()
+        dist.all_reduce(out)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:
+        grad = grad.clone()
+        dist.all_reduce(grad)
+        return grad
+
+
+def differentiable_sum(t: torch.Tensor) -> torch.Tensor:
+    """Sum of ``t`` over all processes, with the gradient flowing back to every rank (identity when not
+    distributed). Ours rather than ``torch.distributed.nn.functional.all_reduce``, which torch 2.13
+    deprecates in favour of a private module."""
+    if not is_distributed():
+        return t
+    return _SumOverRanks.apply(t)
 
 
 def reduce_mean(value: torch.Tensor) -> torch.Tensor:
