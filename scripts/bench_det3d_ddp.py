@@ -23,17 +23,14 @@ Run it on an otherwise idle machine; it prints the load average it started and e
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
-import socket
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import torch
-import torch.distributed as dist
-import torch.multiprocessing as mp
 
 from det3d.config import load_detector_config
 from det3d.dataset import DetectionDataset, input_config
@@ -41,69 +38,27 @@ from det3d.gt_sampling import GTDatabase
 from det3d.model import CenterPoint
 from det3d.pipeline import DataSpec, open_painted, open_reader
 from det3d.structures import collate
+from trainbase.layouts import compare_layouts
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _timed_steps(net, model, batches, steps: int) -> float:
-    """Seconds per step over ``steps`` steps after one warm-up step (spconv's first call builds tables)."""
+def build_step(cfg, examples, rank: int, world: int):
+    """trainbase.layouts builder: the detector, DDP when world > 1, AdamW; step k trains on this rank's
+    share of global batch k (the trainer's split: EpochBatchSampler gives rank r the r-th slice)."""
+    torch.manual_seed(0)
+    model = CenterPoint(cfg)
+    net = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
     opt = torch.optim.AdamW(model.parameters(), 1e-3)
+    b = cfg.train.batch_size
+    per = b // world
+    batches = [collate(examples[i + rank * per:i + (rank + 1) * per]) for i in range(0, len(examples) - b + 1, b)]
 
-    def step(batch):
+    def step(k: int) -> None:
+        batch = batches[k % len(batches)]
         losses = model.head.loss(net(*batch.inputs), batch.targets)
         opt.zero_grad(set_to_none=True)
         losses["loss"].backward()
         opt.step()
-    step(batches[0])
-    if dist.is_initialized():
-        dist.barrier()
-    t0 = time.perf_counter()
-    for i in range(steps):
-        step(batches[(i + 1) % len(batches)])
-    if dist.is_initialized():
-        dist.barrier()
-    return (time.perf_counter() - t0) / steps
-
-
-def one_process(cfg, examples, steps: int, threads: int) -> float:
-    torch.set_num_threads(threads)
-    torch.manual_seed(0)
-    model = CenterPoint(cfg)
-    b = cfg.train.batch_size
-    batches = [collate(examples[i:i + b]) for i in range(0, len(examples) - b + 1, b)]
-    return _timed_steps(model, model, batches, steps)
-
-
-def _ddp_worker(rank: int, world: int, port: int, cfg, examples, steps: int, result) -> None:
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
-    torch.set_num_threads(1)
-    dist.init_process_group("gloo", rank=rank, world_size=world)
-    try:
-        torch.manual_seed(0)
-        model = CenterPoint(cfg)
-        net = torch.nn.parallel.DistributedDataParallel(model)
-        b, per = cfg.train.batch_size, cfg.train.batch_size // world
-        batches = [collate(examples[i + rank * per:i + (rank + 1) * per])
-                   for i in range(0, len(examples) - b + 1, b)]       # this rank's share of each global batch
-        s = _timed_steps(net, model, batches, steps)
-        if rank == 0:
-            result.put(s)
-    finally:
-        dist.destroy_process_group()
-
-
-def ddp(cfg, examples, steps: int, world: int = 2) -> float:
-    if cfg.train.batch_size % world:
-        raise SystemExit(f"train.batch_size {cfg.train.batch_size} is not divisible by {world} processes")
-    ctx = mp.get_context("spawn")
-    result = ctx.SimpleQueue()
-    mp.start_processes(_ddp_worker, args=(world, _free_port(), cfg, examples, steps, result), nprocs=world,
-                       join=True, start_method="spawn")
-    return result.get()
+    return step
 
 
 def prepare(args):
@@ -143,20 +98,12 @@ def main(argv=None) -> int:
     load0 = os.getloadavg()
     cfg, examples = prepare(args)
     b = cfg.train.batch_size
-    layouts = {"1x1": lambda: one_process(cfg, examples, args.steps, 1),
-               "1x2": lambda: one_process(cfg, examples, args.steps, 2),
-               "2x1": lambda: ddp(cfg, examples, args.steps)}
-    runs: dict[str, list[float]] = {k: [] for k in layouts}
-    for r in range(args.rounds):
-        for name, fn in layouts.items():
-            runs[name].append(fn())
-            print(f"round {r + 1} {name}: {runs[name][-1]:.3f} s/step", flush=True)
-    med = {k: float(np.median(v)) for k, v in runs.items()}
+    if b % 2:
+        raise SystemExit(f"train.batch_size {b} is not divisible by 2 processes")
+    timing = compare_layouts(functools.partial(build_step, cfg, examples), args.steps, args.rounds, b,
+                             log=lambda line: print(line, flush=True))
     out = {"config": args.config, "overrides": args.set, "batch_size": b, "gt_sampling": cfg.augment.gt_sampling,
-           "voxels_per_sample": float(np.mean([len(e.voxels) for e in examples])),
-           "s_per_step": runs, "median_s_per_step": med,
-           "samples_per_s": {k: b / v for k, v in med.items()},
-           "speedup_vs_1x1": {k: med["1x1"] / v for k, v in med.items()},
+           "voxels_per_sample": float(np.mean([len(e.voxels) for e in examples])), **timing,
            "load_average_start": load0, "load_average_end": os.getloadavg(), "cpu_count": os.cpu_count()}
     for k, v in out.items():
         print(f"{k:22s} {v}")
