@@ -86,6 +86,13 @@ class Det3DStageConfig:
     painted: Optional[str] = None        # older presets name a painted copy; None: the painted rows use ``raw``
     overrides: tuple[str, ...] = ()      # --set for every detector run (raw and painted alike)
     threads: Optional[int] = None
+    # DDP processes per detector run (torchrun, gloo on CPU). spconv's CPU convs use one thread, so on 2
+    # cores 2 processes step 1.5x faster than 1 (docs/BENCHMARKS.md, "Two cores for one training").
+    # The same training up to float rounding; a value other than 1 enters the stage key.
+    processes: int = 1
+
+    def __post_init__(self):
+        require(self.processes >= 1, "processes", "must be >= 1")
 
 
 @dataclass(frozen=True)

@@ -55,6 +55,13 @@ class Layout:
         return self.out / "det3d" / f"{row}_s{seed}"
 
 
+def det3d_launcher(processes: int) -> list:
+    """The interpreter, or torchrun on this machine alone when a detector run is split over processes."""
+    if processes == 1:
+        return [PY]
+    return [PY, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(processes)]
+
+
 def paint_source(row: str, seed: int) -> str:
     """The painted store a row reads: the oracle's is shared by all seeds, a segmenter's is per seed."""
     return "oracle" if row == "oracle" else f"{row}_s{seed}"
@@ -176,12 +183,14 @@ class Recipe:
 
         def run(f: Path, resume: bool) -> None:
             again = ["--resume"] if (f / "checkpoint.pt").is_file() else []
-            run_command([PY, SCRIPTS / "train_det3d.py", "--config", repo_path(config), *self._data_args(),
+            run_command([*det3d_launcher(c.processes), SCRIPTS / "train_det3d.py", "--config", repo_path(config),
+                         *self._data_args(),
                          "--train-split", d.train_split, "--val-split", d.val_split, *painted, "--out", f,
                          "--gt-db", gt_db, "--device", self.cfg.device, *threads, *sets, *again],
                         f / "log.txt", f"det3d {row} seed {seed}")
         key = {"data": self._keys["data"], "row": row, "config": _yaml(config), "overrides": list(c.overrides),
-               "seed": seed, "painted": self._keys.get(f"paint/{source}")}
+               "seed": seed, "painted": self._keys.get(f"paint/{source}"),
+               **({"processes": c.processes} if c.processes > 1 else {})}   # 1: the keys of earlier runs
         return Stage(f"det3d {row} seed {seed}", folder, key, run,
                      {"metrics": str(folder / f"metrics_{d.val_split}.json"),
                       "results": str(folder / f"results_{d.val_split}.json")})

@@ -8,11 +8,9 @@ training from its last checkpoint, painting and world generation sample by sampl
 """
 from __future__ import annotations
 
-import ctypes
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -21,6 +19,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 from experiment.provenance import now_iso
+from scenes.processes import die_with_parent
 from scenes.provenance import git_commit
 from scenes.config import config_hash
 from scenes.fileio import atomic_write_json, read_json
@@ -93,14 +92,6 @@ def run_stage(stage: Stage, log: Callable[[str], None] = print) -> dict:
     return {**rec, "skipped": False}
 
 
-def _die_with_parent() -> None:
-    """Child processes die when the recipe does (Linux), so a killed recipe leaves no orphan training."""
-    try:
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    except OSError:
-        pass
-
-
 def run_command(cmd: Sequence[str], log_path: Path, stage: str, env: dict | None = None) -> None:
     """Run a tool, teeing its output to ``log_path`` and the terminal; raise StageFailed on failure."""
     log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -108,7 +99,7 @@ def run_command(cmd: Sequence[str], log_path: Path, stage: str, env: dict | None
     with open(log_path, "ab") as log:
         log.write(f"\n$ {' '.join(map(str, cmd))}\n".encode())
         proc = subprocess.Popen([str(c) for c in cmd], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=full_env,
-                                preexec_fn=_die_with_parent if sys.platform.startswith("linux") else None)
+                                preexec_fn=die_with_parent)
         assert proc.stdout is not None
         for chunk in iter(lambda: proc.stdout.read1(4096), b""):
             log.write(chunk)

@@ -13,6 +13,7 @@ import torch
 import torch.distributed as dist
 
 from scenes.config import ConfigError
+from scenes.processes import die_with_parent
 
 __all__ = ["DistInfo", "barrier", "broadcast_object", "cleanup", "differentiable_sum", "global_sum", "is_distributed",
            "reduce_mean", "setup", "training_device", "world_size"]
@@ -57,6 +58,7 @@ def setup(device: str = "cpu") -> DistInfo:
     if world <= 1:
         return DistInfo()
     rank, local = int(os.environ["RANK"]), int(os.environ.get("LOCAL_RANK", "0"))
+    die_with_parent()     # the torchrun agent; it starts workers in their own session
     if not is_distributed():
         if cuda:
             torch.cuda.set_device(local)

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 
 from experiment.config import ConfigError, load_experiment
+from experiment.recipe import Recipe, det3d_launcher
 from experiment.run import run_experiment
 from scenes.fixtures import write_fixture_dataset
 from scenes.splits import official_splits
@@ -27,6 +28,7 @@ def test_presets_load(path):
     ("seg2d.variants=[boxinst]", "rows"),            # the lwsis row needs the lwsis segmenter
     ("data.val_split=synthetic_train", "data.val_split"),
     ("seeds=[0, 0]", "seeds"),
+    ("det3d.processes=0", "det3d.processes"),
 ])
 def test_bad_recipes_name_the_key(override, key):
     with pytest.raises(ConfigError) as e:
@@ -52,3 +54,17 @@ def test_real_data_presets_run_their_first_stage(tmp_path, preset, train, val):
                                        [f"data.dataroot={root}", "rows=[raw, oracle]"]),
                        tmp_path / "run2", until="data", log=lambda m: None)
     assert "ground-truth 2D masks" in (tmp_path / "run2" / "stages" / "data" / "log.txt").read_text()
+
+
+def test_det3d_processes_launch_torchrun_and_enter_only_the_detector_keys(tmp_path):
+    assert det3d_launcher(1)[1:] == []
+    assert det3d_launcher(2)[1:] == ["-m", "torch.distributed.run", "--standalone", "--nproc_per_node", "2"]
+
+    def keys(overrides):
+        cfg = load_experiment("configs/experiment/tiny.yaml", overrides)
+        return {s.name: s.key_hash for s in Recipe(cfg, tmp_path / "run").stages()}
+    one, default, two = keys(["det3d.processes=1"]), keys([]), keys(["det3d.processes=2"])
+    assert one == default                  # 1 process: the keys earlier runs were recorded with
+    det3d = {n for n in one if n.startswith("det3d")}
+    assert det3d and all(one[n] != two[n] for n in det3d)
+    assert all(one[n] == two[n] for n in one if n not in det3d)
