@@ -24,8 +24,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
-import os
 import sys
 from pathlib import Path
 
@@ -38,7 +36,7 @@ from det3d.gt_sampling import GTDatabase
 from det3d.model import CenterPoint
 from det3d.pipeline import DataSpec, open_painted, open_reader
 from det3d.structures import collate
-from trainbase.layouts import compare_layouts
+from trainbase.layouts import compare_layouts, print_report
 
 
 def build_step(cfg, examples, rank: int, world: int):
@@ -95,20 +93,13 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--json", help="also write the numbers here")
     args = ap.parse_args(argv)
-    load0 = os.getloadavg()
     cfg, examples = prepare(args)
     b = cfg.train.batch_size
-    if b % 2:
-        raise SystemExit(f"train.batch_size {b} is not divisible by 2 processes")
     timing = compare_layouts(functools.partial(build_step, cfg, examples), args.steps, args.rounds, b,
                              log=lambda line: print(line, flush=True))
     out = {"config": args.config, "overrides": args.set, "batch_size": b, "gt_sampling": cfg.augment.gt_sampling,
-           "voxels_per_sample": float(np.mean([len(e.voxels) for e in examples])), **timing,
-           "load_average_start": load0, "load_average_end": os.getloadavg(), "cpu_count": os.cpu_count()}
-    for k, v in out.items():
-        print(f"{k:22s} {v}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=1))
+           "voxels_per_sample": float(np.mean([len(e.voxels) for e in examples])), **timing}
+    print_report(out, args.json)
     return 0
 
 

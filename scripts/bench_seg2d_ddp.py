@@ -16,8 +16,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import json
-import os
 import sys
 from pathlib import Path
 
@@ -29,7 +27,7 @@ from seg2d.dataset import PreparedImages
 from seg2d.model import build_model
 from seg2d.schedule import batch_plan, build_optimizer
 from trainbase.distributed import DistInfo
-from trainbase.layouts import compare_layouts
+from trainbase.layouts import compare_layouts, print_report
 
 REPO = Path(__file__).resolve().parents[1]
 FIRST_ITERATION = 10_000      # past every loss warm-up
@@ -68,20 +66,14 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--json", help="also write the numbers here")
     args = ap.parse_args(argv)
-    load0 = os.getloadavg()
     cfg = load_config(REPO / "configs" / "seg2d" / f"{args.variant}.yaml", args.set)
     b = cfg.train.batch_size
-    if b % 2:
-        raise SystemExit(f"train.batch_size {b} is not divisible by 2 processes")
     PreparedImages(DataSource(args.data, args.version, args.split), cfg, args.cache)   # prepare once, here
     builder = functools.partial(build_step, cfg, args.data, args.version, args.split, args.cache)
     timing = compare_layouts(builder, args.steps, args.rounds, b, log=lambda line: print(line, flush=True))
     out = {"variant": args.variant, "overrides": args.set, "batch_size": b, "precision": cfg.compute.precision,
-           **timing, "load_average_start": load0, "load_average_end": os.getloadavg(), "cpu_count": os.cpu_count()}
-    for k, v in out.items():
-        print(f"{k:22s} {v}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=1))
+           **timing}
+    print_report(out, args.json)
     return 0
 
 

@@ -9,9 +9,11 @@ weights; ``step(k)`` runs training step k on this rank's share of global batch k
 """
 from __future__ import annotations
 
+import json
 import os
 import socket
 import time
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -19,7 +21,7 @@ import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
 
-__all__ = ["Builder", "compare_layouts", "time_ddp", "time_single"]
+__all__ = ["Builder", "compare_layouts", "print_report", "time_ddp", "time_single"]
 
 Builder = Callable[[int, int], Callable[[int], None]]
 
@@ -76,7 +78,11 @@ def time_ddp(builder: Builder, steps: int, world: int = 2) -> float:
 def compare_layouts(builder: Builder, steps: int, rounds: int, batch_size: int,
                     log: Callable[[str], None] = print) -> dict:
     """``1x1``, ``1x2`` and ``2x1`` (processes x threads), alternating for ``rounds`` rounds so that each
-    meets the same machine state; medians, samples/s of the global batch, and the ratio to ``1x1``."""
+    meets the same machine state; medians, samples/s of the global batch, the ratio to ``1x1``, and the load
+    average before and after (the numbers mean something only on an otherwise idle machine)."""
+    if batch_size % 2:
+        raise SystemExit(f"train.batch_size {batch_size} is not divisible by 2 processes")
+    load0 = os.getloadavg()
     layouts = {"1x1": lambda: time_single(builder, steps, 1), "1x2": lambda: time_single(builder, steps, 2),
                "2x1": lambda: time_ddp(builder, steps, 2)}
     runs: dict[str, list[float]] = {name: [] for name in layouts}
@@ -87,4 +93,13 @@ def compare_layouts(builder: Builder, steps: int, rounds: int, batch_size: int,
     med = {name: float(np.median(v)) for name, v in runs.items()}
     return {"s_per_step": runs, "median_s_per_step": med,
             "samples_per_s": {name: batch_size / v for name, v in med.items()},
-            "speedup_vs_1x1": {name: med["1x1"] / v for name, v in med.items()}}
+            "speedup_vs_1x1": {name: med["1x1"] / v for name, v in med.items()},
+            "load_average_start": load0, "load_average_end": os.getloadavg(), "cpu_count": os.cpu_count()}
+
+
+def print_report(out: dict, json_path: str | None = None) -> None:
+    """One line per field, and the same as JSON at ``json_path`` when given."""
+    for k, v in out.items():
+        print(f"{k:22s} {v}")
+    if json_path:
+        Path(json_path).write_text(json.dumps(out, indent=1))
