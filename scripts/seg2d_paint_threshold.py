@@ -11,6 +11,9 @@ and on. Against the ground-truth 3D boxes (the weak labels training sees; no mas
 points outside every box painted a class), ``fg_recall`` (seen object points painted their box's class)
 and their balance ``(fg_recall + 1 - bg_bleed) / 2``, which picks t. Writes OUT/paint_threshold.json and a
 plot OUT/paint_threshold.png; prints the table.
+
+On the validation split it only reports (the bleed of a final model, docs/RESULTS.md): the table then marks
+the best balance, but a threshold is never chosen there.
 """
 from __future__ import annotations
 
@@ -42,7 +45,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ckpt", required=True)
     ap.add_argument("--data", required=True)
     ap.add_argument("--version", default="v1.0-synthetic")
-    ap.add_argument("--split", required=True, help="held-out training scenes (a split file)")
+    ap.add_argument("--split", required=True, help="held-out training scenes (a split file), or a split to report on")
     ap.add_argument("--thresholds", type=float, nargs="+", default=[0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
     ap.add_argument("--out", required=True)
     ap.add_argument("--threads", type=int, default=2)
@@ -62,12 +65,13 @@ def main(argv=None) -> int:
     from seg2d.model import RawPrediction
 
     torch.set_num_threads(args.threads)
+    label = Path(args.split).stem if args.split.endswith(".json") else args.split   # a split file by its stem
     src = SegmenterScoreSource.from_checkpoint(args.ckpt, batch_size=6)
     reader = NuScenesReader(args.data, args.version, args.split, nsweeps=1)
     configs = {"occlusion off": load_paint_config(None, ["occlusion.enabled=false"]),
                "occlusion on": load_paint_config(None, ["occlusion.enabled=true"])}
     counts = {(occ, t): np.zeros(len(COUNTS), np.int64) for occ in configs for t in args.thresholds}
-    for sample in tqdm(reader, desc="held-out keyframes"):
+    for sample in tqdm(reader, desc=f"{label} keyframes"):
         names = list(sample.cameras)
         images = [sample.cameras[n].image for n in names]
         raws = predict(src.model, images, src.input_scale)
@@ -86,20 +90,20 @@ def main(argv=None) -> int:
             for occ in configs}
     print("| occlusion | min_score | bg_bleed % | fg_recall % | balanced % |\n|---|---|---|---|---|")
     for r in rows:
-        mark = " **chosen**" if best[r["occlusion"]] == r["min_score"] else ""
+        mark = " **best balance**" if best[r["occlusion"]] == r["min_score"] else ""
         print(f"| {r['occlusion']} | {r['min_score']:.2f}{mark} | {r['bg_bleed']:.1f} | {r['fg_recall']:.1f} | "
               f"{r['balanced']:.1f} |")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "paint_threshold.json", {
         "checkpoint": str(Path(args.ckpt).resolve()), "split": args.split, "samples": len(reader),
-        "criterion": "max (fg_recall + 1 - bg_bleed) / 2 on keyframe points vs GT 3D boxes", "chosen": best,
+        "criterion": "max (fg_recall + 1 - bg_bleed) / 2 on keyframe points vs GT 3D boxes", "best_balance": best,
         "rows": rows, "commit": git_commit().label}, indent=1)
-    _plot(rows, out / "paint_threshold.png")
+    _plot(rows, label, out / "paint_threshold.png")
     return 0
 
 
-def _plot(rows: list[dict], png: Path) -> None:
+def _plot(rows: list[dict], split: str, png: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -112,7 +116,7 @@ def _plot(rows: list[dict], png: Path) -> None:
         for key, colour in (("bg_bleed", "tab:red"), ("fg_recall", "tab:green"), ("balanced", "tab:blue")):
             ax.plot(ts, [r[key] for r in rs], style, color=colour, label=f"{key} ({occ})")
     ax.set_xlabel("painting min_score"), ax.set_ylabel("% of keyframe points")
-    ax.set_title("held-out training scenes, vs GT 3D boxes")
+    ax.set_title(f"{split}: keyframe points vs GT 3D boxes")
     ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
     fig.savefig(png, dpi=120)

@@ -1,0 +1,41 @@
+"""scripts/seg2d_paint_threshold.py: painting's min_score against the 3D boxes, on the tiny world's val scene."""
+from __future__ import annotations
+
+import json
+
+from scenes.synthetic import VAL_SPLIT, VERSION
+from tests_common import load_script
+
+from helpers_seg2d import tiny_config, tiny_model
+
+# An untrained model whose every location starts confident (prior_prob), and score_thresh 0 keeps them: its
+# instances paint points foreground at the low thresholds, inside and outside the boxes
+ACCEPTING = ("fcos.score_thresh=0.0", "fcos.max_detections=20", "fcos.prior_prob=0.999")
+
+
+def test_counts_per_threshold_obey_the_score_rule(seg2d_tiny_world, tmp_path, capsys):
+    from seg2d.checkpoint import save_segmenter
+
+    save_segmenter(tmp_path / "seg.pt", tiny_model("lwsis", ACCEPTING), tiny_config("lwsis", ACCEPTING), {})
+    rc = load_script("seg2d_paint_threshold").main([
+        "--ckpt", str(tmp_path / "seg.pt"), "--data", str(seg2d_tiny_world), "--version", VERSION,
+        "--split", VAL_SPLIT, "--thresholds", "0.0", "0.05", "1.1", "--out", str(tmp_path / "out"), "--threads", "1"])
+    assert rc == 0
+    doc = json.loads((tmp_path / "out" / "paint_threshold.json").read_text())
+    assert doc["samples"] == 3 and doc["split"] == VAL_SPLIT and (tmp_path / "out" / "paint_threshold.png").is_file()
+    assert "**best balance**" in capsys.readouterr().out
+    for occ in ("occlusion off", "occlusion on"):
+        rows = sorted((r for r in doc["rows"] if r["occlusion"] == occ), key=lambda r: r["min_score"])
+        assert [r["min_score"] for r in rows] == [0.0, 0.05, 1.1]
+        # which points a camera sees does not depend on the scores
+        assert len({(r["bg_seen"], r["fg_seen"]) for r in rows}) == 1 and rows[0]["bg_seen"] > 0
+        # a higher threshold only removes instances, so a point painted foreground at t was so at every lower t
+        assert rows[0]["bg_fg"] >= rows[1]["bg_fg"] >= rows[2]["bg_fg"]
+        assert rows[0]["bg_fg"] > 0 and rows[0]["fg_right"] > 0          # the confident masks paint
+        assert rows[2]["bg_fg"] == 0 and rows[2]["fg_right"] == 0         # no score reaches 1.1: all background
+        assert rows[2]["bg_bleed"] == 0.0 and rows[2]["balanced"] == 50.0
+        r = rows[0]
+        assert abs(r["bg_bleed"] - 100 * r["bg_fg"] / r["bg_seen"]) < 1e-9
+        assert abs(r["balanced"] - (r["fg_recall"] + 100 - r["bg_bleed"]) / 2) < 1e-9
+    # painting nothing (balance 50%) beats painting everything foreground (bleed 100%)
+    assert doc["best_balance"] == {"occlusion off": 1.1, "occlusion on": 1.1}
