@@ -35,6 +35,7 @@ from scenes.errors import DataError
 from scenes.fileio import atomic_write_bytes, atomic_write_json
 from scenes.provenance import git_commit
 from scenes.reader import NuScenesReader
+from scenes.splits import split_label
 from trainbase.distributed import DistInfo, barrier
 
 
@@ -46,11 +47,6 @@ class DataSpec:
     version: str
     split: str
     painted: str | None = None
-
-
-def split_label(split: str) -> str:
-    """A split's name in output file names: a split file (``.json``) by its stem, a named split as is."""
-    return Path(split).stem if split.endswith(".json") else split
 
 
 def cpu_threads(num_workers: int, local_world_size: int = 1) -> int:
@@ -197,4 +193,4 @@ def summary_line(summary: dict[str, Any]) -> str:
 
 
 __all__ = ["DataSpec", "train_detector", "evaluate_detector", "load_model", "write_run_info", "summary_line",
-           "open_reader", "open_painted", "prepare_gt_database", "cpu_threads", "split_label"]
+           "open_reader", "open_painted", "prepare_gt_database", "cpu_threads"]

@@ -22,6 +22,11 @@ def official_splits() -> dict[str, tuple[str, ...]]:
         return {k: tuple(v) for k, v in json.load(f).items()}
 
 
+def split_label(split: str) -> str:
+    """A split's name in output file names and titles: a split file (``.json``) by its stem, a named split as is."""
+    return Path(split).stem if split.endswith(".json") else split
+
+
 def custom_splits_path(dataroot: str | Path, version: str) -> Path:
     return Path(dataroot) / version / "splits.json"
 

@@ -61,11 +61,12 @@ def main(argv=None) -> int:
     from scenes import NuScenesReader
     from scenes.fileio import atomic_write_json
     from scenes.provenance import git_commit
+    from scenes.splits import split_label
     from seg2d.inference import SegmenterScoreSource, combine_scores, predict
     from seg2d.model import RawPrediction
 
     torch.set_num_threads(args.threads)
-    label = Path(args.split).stem if args.split.endswith(".json") else args.split   # a split file by its stem
+    label = split_label(args.split)
     src = SegmenterScoreSource.from_checkpoint(args.ckpt, batch_size=6)
     reader = NuScenesReader(args.data, args.version, args.split, nsweeps=1)
     configs = {"occlusion off": load_paint_config(None, ["occlusion.enabled=false"]),

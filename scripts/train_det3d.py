@@ -18,9 +18,9 @@ import time
 from pathlib import Path
 
 from det3d.config import ConfigError, load_detector_config
-from det3d.pipeline import (DataSpec, evaluate_detector, load_model, split_label, summary_line, train_detector,
-                            write_run_info)
+from det3d.pipeline import DataSpec, evaluate_detector, load_model, summary_line, train_detector, write_run_info
 from scenes.errors import DataError
+from scenes.splits import split_label
 from trainbase.distributed import cleanup, setup, training_device
 
 

@@ -9,17 +9,17 @@ weights; ``step(k)`` runs training step k on this rank's share of global batch k
 """
 from __future__ import annotations
 
-import json
 import os
 import socket
 import time
-from pathlib import Path
 from typing import Callable
 
 import numpy as np
 import torch
 import torch.distributed as dist
 import torch.multiprocessing as mp
+
+from scenes.fileio import atomic_write_json
 
 __all__ = ["Builder", "compare_layouts", "print_report", "time_ddp", "time_single"]
 
@@ -102,4 +102,4 @@ def print_report(out: dict, json_path: str | None = None) -> None:
     for k, v in out.items():
         print(f"{k:22s} {v}")
     if json_path:
-        Path(json_path).write_text(json.dumps(out, indent=1))
+        atomic_write_json(json_path, out, indent=1)
