@@ -32,7 +32,7 @@ from det3d.train import fit, read_detector, save_detector
 from scenes.classes import DETECTION_CLASSES
 from scenes.config import config_hash
 from scenes.errors import DataError
-from scenes.fileio import atomic_write_bytes, atomic_write_json
+from scenes.fileio import atomic_write_bytes, atomic_write_json, read_json
 from scenes.provenance import git_commit
 from scenes.reader import NuScenesReader
 from scenes.splits import split_label
@@ -181,6 +181,21 @@ def evaluate_detector(model: CenterPoint, spec: DataSpec, out: str | Path, devic
     return summary
 
 
+def input_record(spec: DataSpec) -> dict[str, Any]:
+    """What ``run.json`` records of a run's training input: the data and, for a painted run, the store and
+    what painted it (its manifest's ``source``: the segmenter checkpoint and its sha256, or the oracle), so
+    a published row can be traced to the segmenter that made its channels (experiment.results_json)."""
+    rec: dict[str, Any] = {"dataroot": str(Path(spec.dataroot).resolve()), "version": spec.version,
+                           "split": spec.split, "painted": None}
+    if spec.painted:
+        root = Path(spec.painted)
+        store = next((c for c in (root / spec.split, root) if (c / "manifest.json").is_file()), root)
+        manifest = read_json(store / "manifest.json", "painting store manifest")
+        rec["painted"] = {"store": str(store.resolve()), "config_hash": manifest.get("config_hash"),
+                          "source": manifest.get("source")}
+    return rec
+
+
 def write_run_info(out: str | Path, info: dict[str, Any]) -> None:
     base = {"commit": git_commit().label, "machine": platform.node(), "python": platform.python_version(),
             "torch": torch.__version__, "cpu_threads": torch.get_num_threads(), "numpy": np.__version__}
@@ -192,5 +207,5 @@ def summary_line(summary: dict[str, Any]) -> str:
     return f"mAP {summary['mean_ap']:.4f} NDS {summary['nd_score']:.4f} | {aps}"
 
 
-__all__ = ["DataSpec", "train_detector", "evaluate_detector", "load_model", "write_run_info", "summary_line",
+__all__ = ["DataSpec", "train_detector", "evaluate_detector", "load_model", "input_record", "write_run_info", "summary_line",
            "open_reader", "open_painted", "prepare_gt_database", "cpu_threads"]

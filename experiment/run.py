@@ -8,11 +8,12 @@ from typing import Callable
 import numpy as np
 
 from experiment import figures
-from experiment.config import ROW_TITLES, ExperimentConfig
+from experiment.config import ROW_TITLES, SEG_ROWS, ExperimentConfig
 from experiment.provenance import machine, now_iso
 from scenes.provenance import git_commit
 from experiment.recipe import Layout, Recipe, paint_source
 from experiment.report import collect, positive_classes, table3_markdown
+from experiment.results_json import benchmark_row, world_entry
 from experiment.stages import run_stage
 from scenes.config import to_dict
 from scenes.fileio import atomic_write_bytes, atomic_write_json, read_json
@@ -69,7 +70,28 @@ def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float)
               "provenance": provenance}
     atomic_write_json(out / "report.json", report, indent=2)
     atomic_write_bytes(out / "report.md", render_markdown(cfg, report).encode())
+    if cfg.data.world:
+        atomic_write_json(out / "benchmark_world.json", benchmark_world(cfg, layout, records), indent=1)
     return report
+
+
+def benchmark_world(cfg: ExperimentConfig, layout: Layout, records: dict) -> dict:
+    """This world's block of docs/results/benchmark.json (experiment.results_json), with the recipe's own
+    stage times; ``scripts/publish_benchmark.py --experiment OUT`` merges it there."""
+    d = cfg.data
+    rows = {}
+    for row in cfg.rows:
+        seg = SEG_ROWS.get(row)
+        times = {"det3d": [records[f"det3d {row} seed {s}"]["wall_s"] for s in cfg.seeds]}
+        if row != "raw":
+            times["paint"] = [records[f"paint {paint_source(row, s)}"]["wall_s"] for s in cfg.seeds]
+        if seg:
+            times["seg2d"] = [records[f"seg2d {seg} seed {s}"]["wall_s"] for s in cfg.seeds]
+        rows[row] = benchmark_row(row, [layout.det3d(row, s) for s in cfg.seeds], d.val_split, d.train_split,
+                                  [layout.seg2d(seg, s) for s in cfg.seeds] if seg else None, times)
+    note = (f"experiment {cfg.name!r} (scripts/run_experiment.py), world {d.world}; stage times from the "
+            "recipe's stage records, the oracle's painting shared by the seeds")
+    return world_entry(Path(d.world).stem, d.world_seed, rows, note)
 
 
 def make_figures(cfg: ExperimentConfig, layout: Layout, collected: dict) -> dict[str, Path]:

@@ -18,7 +18,8 @@ import time
 from pathlib import Path
 
 from det3d.config import ConfigError, load_detector_config
-from det3d.pipeline import DataSpec, evaluate_detector, load_model, summary_line, train_detector, write_run_info
+from det3d.pipeline import (DataSpec, evaluate_detector, input_record, load_model, summary_line, train_detector,
+                            write_run_info)
 from scenes.errors import DataError
 from scenes.splits import split_label
 from trainbase.distributed import cleanup, setup, training_device
@@ -58,7 +59,7 @@ def main(argv=None) -> int:
         info = {"prepare_wall_s": round(time.perf_counter() - t_train - result.wall_s, 2),  # GT database, readers
                 "config": args.config, "overrides": args.set, "seed": cfg.train.seed, "world_size": dist_info.world_size,
                 "device": args.device, "epochs_done": result.epochs_done, "steps": result.steps,
-                "train_wall_s": round(result.wall_s, 2)}
+                "train_wall_s": round(result.wall_s, 2), "input": input_record(train), "val_split": args.val_split}
         if dist_info.is_main and result.finished and not args.no_eval:
             val = DataSpec(args.data, args.version, args.val_split, args.painted_val or args.painted)
             t1 = time.perf_counter()

@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from experiment.config import load_experiment
+from experiment.results_json import det3d_seed, seg2d_run_of
 from experiment.run import run_experiment
 
 REPO = Path(__file__).resolve().parents[2]
@@ -74,6 +75,29 @@ def test_report_structure_and_every_number_computed(tiny_run):
     assert all(s["wall_s"] >= 0 for s in prov["stages"].values())
     assert all(len(s["git"]["commit"]) == 40 for s in prov["stages"].values()), "each stage records its commit"
     assert md.count("| `") >= len(prov["stages"]), "the provenance table shows each stage's commit"
+
+
+def test_the_benchmark_entry_equals_the_report_and_carries_the_stage_times(tiny_run):
+    entry = json.loads((tiny_run / "benchmark_world.json").read_text())
+    report = json.loads((tiny_run / "report.json").read_text())
+    t3, stages = report["table3"], report["provenance"]["stages"]
+    assert entry["world_seed"] == 0 and entry["world"] == "tiny" and list(entry["rows"]) == list(t3["rows"])
+    for name, row in entry["rows"].items():
+        assert row["seeds"] == [0]
+        assert row["mAP"][0] == pytest.approx(t3["rows"][name]["columns"]["mAP"]["values"][0], abs=1e-3)
+        assert row["per_class"]["car"][0] == pytest.approx(t3["rows"][name]["columns"]["car"]["values"][0], abs=1e-3)
+        assert row["stage_wall_s"]["det3d"] == [stages[f"det3d {name} seed 0"]["wall_s"]]
+    lw = entry["rows"]["lwsis"]
+    assert lw["seg2d"]["variant"] == "lwsis" and lw["stage_wall_s"]["paint"] == [stages["paint lwsis_s0"]["wall_s"]]
+    assert lw["seg2d"]["mask_AP"][0] == pytest.approx(
+        next(r for r in t3["seg2d"]["rows"] if r["variant"] == "lwsis")["AP"]["values"][0])
+    assert entry["gains_vs_raw"]["lwsis"]["mAP"][0] == pytest.approx(t3["delta_lwsis_minus_raw"]["mAP"], abs=2e-3)
+    # each detector's run.json records its input: raw points, or the store and the segmenter that painted it
+    raw_input = json.loads((tiny_run / "det3d" / "raw_s0" / "run.json").read_text())["input"]
+    assert raw_input["painted"] is None and raw_input["split"] == "synthetic_train"
+    det = det3d_seed(tiny_run / "det3d" / "lwsis_s0", "synthetic_val")
+    assert seg2d_run_of(det).resolve() == (tiny_run / "seg2d" / "lwsis_s0").resolve()
+    assert det["input"]["painted"]["store"].startswith(str((tiny_run / "painted" / "lwsis_s0").resolve()))
 
 
 def test_rerun_skips_every_stage(tiny_run):

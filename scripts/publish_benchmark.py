@@ -1,0 +1,88 @@
+#!/usr/bin/env python3
+r"""Publish Table 3 rows into docs/results/benchmark.json (the results layout of docs/CONVENTIONS.md).
+
+From an experiment recipe's output folder (its ``benchmark_world.json``, with the recipe's stage times):
+
+    scripts/publish_benchmark.py --experiment runs/benchmark
+
+From detector runs made by hand with the recipe's commands (``scripts/train_det3d.py``), one ``--row`` per
+Table 3 row, its runs in any seed order:
+
+    scripts/publish_benchmark.py --world benchmark --world-seed 0 \
+        --row raw runs/det3d/raw_s0 runs/det3d/raw_s1 --row lwsis runs/det3d/lwsis_s0 \
+        --seg2d lwsis runs/seg2d/lwsis_s0 --note "..."
+
+``--seg2d ROW RUN ...`` names the seg2d runs (``train/`` + ``eval/``) that painted a segmenter row, in the
+order of that row's ``--row`` runs; without it they are read from each detector's ``run.json``. Rows named
+replace the same rows of that world; other rows and worlds stay. Every number is read from the runs' files.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from experiment.results_json import benchmark_row, merge_world, world_entry
+from scenes.errors import DataError
+from scenes.fileio import atomic_write_json, read_json
+from scenes.provenance import git_commit
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _pairs(values: list[list[str]] | None, flag: str) -> dict[str, list[str]]:
+    out = {}
+    for v in values or []:
+        if len(v) < 2:
+            raise SystemExit(f"{flag} needs a row name and at least one run folder, got {v}")
+        if v[0] in out:
+            raise SystemExit(f"{flag} {v[0]} given twice")
+        out[v[0]] = v[1:]
+    return out
+
+
+def entry_from_runs(args) -> dict:
+    rows_runs, seg = _pairs(args.row, "--row"), _pairs(args.seg2d, "--seg2d")
+    if not rows_runs:
+        raise SystemExit("name --experiment OUT, or at least one --row ROW RUN ...")
+    unknown = set(seg) - set(rows_runs)
+    if unknown:
+        raise SystemExit(f"--seg2d names rows without --row: {sorted(unknown)}")
+    rows = {r: benchmark_row(r, runs, args.val_split, args.train_split, seg.get(r)) for r, runs in rows_runs.items()}
+    return {"world": args.world, "world_seed": args.world_seed, "rows": rows, "note": args.note}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--experiment", help="an experiment recipe's output folder (its benchmark_world.json)")
+    ap.add_argument("--world", default="benchmark", help="the world preset's name (configs/world/<name>.yaml)")
+    ap.add_argument("--world-seed", type=int, default=0)
+    ap.add_argument("--row", nargs="+", action="append", metavar="ROW RUN", help="a row and its det3d run folders")
+    ap.add_argument("--seg2d", nargs="+", action="append", metavar="ROW RUN", help="a row's seg2d run folders")
+    ap.add_argument("--val-split", default="synthetic_val")
+    ap.add_argument("--train-split", default="synthetic_train", help="the training split whose mAP is reported")
+    ap.add_argument("--note", default="", help="what the world's rows are (kept when not given)")
+    ap.add_argument("--out", default=str(REPO / "docs" / "results" / "benchmark.json"))
+    args = ap.parse_args(argv)
+    try:
+        if args.experiment:
+            entry = read_json(Path(args.experiment) / "benchmark_world.json", "experiment's benchmark entry")
+        else:
+            entry = entry_from_runs(args)
+        out = Path(args.out)
+        doc = read_json(out, "benchmark results") if out.is_file() else None
+        merged = merge_world(doc, world_entry(entry["world"], entry["world_seed"], entry["rows"], entry.get("note", "")),
+                             git_commit().label)
+    except DataError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    atomic_write_json(out, merged, indent=1)
+    w = merged["worlds"][f"world_seed_{entry['world_seed']}"]
+    for name, g in w["gains_vs_raw"].items():
+        print(f"world_seed_{entry['world_seed']} {name} - raw: seeds {g['seeds']} mAP {g['mAP']}")
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,138 @@
+"""benchmark.json's rows from run folders (experiment.results_json, scripts/publish_benchmark.py): percent per
+seed, seeds sorted and paired, the row's input checked against its name, merges that keep other worlds."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from experiment.results_json import benchmark_row, merge_world, world_entry
+from scenes.classes import DETECTION_CLASSES
+from scenes.errors import DataError
+from tests_common import load_script
+
+
+def _det_run(folder, seed, m_ap, source=None, train_map=None, record=True):
+    """A detector run folder as train_det3d.py leaves it, with made-up metrics."""
+    folder.mkdir(parents=True)
+    aps = {c: m_ap * (0.5 + i / 20) for i, c in enumerate(DETECTION_CLASSES)}
+    (folder / "metrics_synthetic_val.json").write_text(json.dumps({"mean_ap": m_ap, "nd_score": m_ap / 2,
+                                                                   "mean_dist_aps": aps}))
+    if train_map is not None:
+        (folder / "metrics_synthetic_train.json").write_text(json.dumps({"mean_ap": train_map, "nd_score": 0.0,
+                                                                         "mean_dist_aps": aps}))
+    painted = None if source is None else {"store": "/x", "config_hash": "h", "source": source}
+    if record:
+        (folder / "run.json").write_text(json.dumps({"seed": seed, "commit": f"c{seed}", "wall_s": 10.0 + seed,
+                                                     "input": {"painted": painted}}))
+    else:
+        (folder / "config.yaml").write_text(yaml.safe_dump({"train": {"seed": seed}}))
+        (folder / "model.pt").write_bytes(b"")
+    return folder
+
+
+def _seg_run(folder, seed, variant="lwsis", ap=16.5, gt_masks=False):
+    (folder / "eval").mkdir(parents=True)
+    (folder / "train").mkdir()
+    (folder / "eval" / "metrics.json").write_text(json.dumps({"seed": seed, "variant": variant, "AP": ap,
+                                                              "git_commit": "s", "eval_wall_s": 5.0}))
+    (folder / "train" / "train_summary.json").write_text(json.dumps({"uses_gt_masks": gt_masks, "resumed_from": 0,
+                                                                     "wall_s_this_call": 100.0}))
+    return folder
+
+
+def _seg_source(seg_folder):
+    return {"kind": "seg2d", "checkpoint": str(seg_folder / "train" / "model_final.pt")}
+
+
+def test_a_row_is_percent_per_seed_sorted_and_gains_pair_by_seed(tmp_path):
+    raw = [_det_run(tmp_path / "raw_s1", 1, 0.40, train_map=0.5), _det_run(tmp_path / "raw_s0", 0, 0.50, train_map=0.6)]
+    row = benchmark_row("raw", raw, "synthetic_val", "synthetic_train")
+    assert row["seeds"] == [0, 1] and row["mAP"] == [50.0, 40.0] and row["NDS"] == [25.0, 20.0]
+    assert row["train_mAP"] == [60.0, 50.0] and row["commits"] == ["c0", "c1"]
+    assert row["per_class"]["car"] == [25.0, 20.0] and set(row["per_class"]) == set(DETECTION_CLASSES)
+    assert row["stage_wall_s"] == {"det3d": [10.0, 11.0]}
+    seg = _seg_run(tmp_path / "seg_lwsis_s1", 1)
+    lw = benchmark_row("lwsis", [_det_run(tmp_path / "lw_s1", 1, 0.47, source=_seg_source(seg))], "synthetic_val")
+    assert lw["seg2d"]["mask_AP"] == [16.5] and lw["stage_wall_s"]["seg2d"] == [105.0]
+    assert lw["stage_wall_s"]["paint"] == [None], "no painting time is recorded in the runs: null, not a guess"
+    w = world_entry("benchmark", 3, {"lwsis": lw, "raw": row})
+    assert list(w["rows"]) == ["raw", "lwsis"]
+    assert w["gains_vs_raw"]["lwsis"]["seeds"] == [1]
+    assert w["gains_vs_raw"]["lwsis"]["mAP"] == [pytest.approx(7.0)]
+
+
+def test_a_row_refuses_input_that_is_not_its_own(tmp_path):
+    seg = _seg_run(tmp_path / "seg", 0)
+    painted = _det_run(tmp_path / "p_s0", 0, 0.5, source=_seg_source(seg))
+    with pytest.raises(DataError, match="input.painted"):
+        benchmark_row("raw", [painted], "synthetic_val")
+    with pytest.raises(DataError, match="oracle"):
+        benchmark_row("oracle", [painted], "synthetic_val")
+    oracle = _det_run(tmp_path / "o_s0", 0, 0.7, source={"kind": "oracle"})
+    with pytest.raises(DataError, match="seg2d"):
+        benchmark_row("lwsis", [oracle], "synthetic_val")
+
+
+def test_a_segmenter_row_needs_its_weak_variant_at_the_same_seed(tmp_path):
+    det = _det_run(tmp_path / "d_s0", 0, 0.5, source={"kind": "directory"})
+    with pytest.raises(DataError, match="one seg2d run per detector seed"):
+        benchmark_row("lwsis", [det], "synthetic_val")
+    for name, seg, match in (("gt", _seg_run(tmp_path / "gt", 0, "lwsis", gt_masks=True), "GT masks"),
+                             ("variant", _seg_run(tmp_path / "bx", 0, "boxinst"), "'boxinst'"),
+                             ("seed", _seg_run(tmp_path / "s1", 1), "seg2d seed 1")):
+        with pytest.raises(DataError, match=match):
+            benchmark_row("lwsis", [det], "synthetic_val", seg2d_runs=[seg])
+    ok = benchmark_row("boxinst", [det], "synthetic_val", seg2d_runs=[_seg_run(tmp_path / "bx0", 0, "boxinst", 14.0)])
+    assert ok["seg2d"] == {"variant": "boxinst", "mask_AP": [14.0], "commits": ["s"], "runs": [str(tmp_path / "bx0")]}
+
+
+def test_duplicate_seeds_missing_files_and_unknown_rows_are_named(tmp_path):
+    a, b = _det_run(tmp_path / "a", 0, 0.5), _det_run(tmp_path / "b", 0, 0.4)
+    with pytest.raises(DataError, match="twice"):
+        benchmark_row("raw", [a, b], "synthetic_val")
+    with pytest.raises(DataError, match="metrics_other_val.json"):
+        benchmark_row("raw", [a], "other_val")
+    with pytest.raises(DataError, match="unknown row"):
+        benchmark_row("painted", [a], "synthetic_val")
+    with pytest.raises(DataError, match="run.json"):
+        benchmark_row("raw", [tmp_path / "nowhere"], "synthetic_val")
+    # a run stopped between its evaluation and its run.json: the seed from config.yaml, no commit invented
+    late = benchmark_row("raw", [_det_run(tmp_path / "late", 4, 0.3, record=False)], "synthetic_val")
+    assert late["seeds"] == [4] and late["commits"] == [None] and late["stage_wall_s"]["det3d"] == [None]
+
+
+def test_merging_replaces_named_rows_and_keeps_other_worlds(tmp_path):
+    r0 = benchmark_row("raw", [_det_run(tmp_path / "r0", 0, 0.5)], "synthetic_val")
+    r1 = benchmark_row("raw", [_det_run(tmp_path / "r1", 1, 0.45)], "synthetic_val")
+    o0 = benchmark_row("oracle", [_det_run(tmp_path / "o0", 0, 0.8, source={"kind": "oracle"})], "synthetic_val")
+    doc = merge_world(None, world_entry("benchmark", 0, {"raw": r0, "oracle": o0}, "first"), "abc")
+    doc = merge_world(doc, world_entry("benchmark", 7, {"raw": r1}), "abc")
+    doc = merge_world(doc, world_entry("benchmark", 0, {"raw": r1}), "def")
+    assert doc["table"] == "benchmark" and doc["unit"] == "percent" and doc["commit"] == "def"
+    w0 = doc["worlds"]["world_seed_0"]
+    assert w0["rows"]["raw"]["seeds"] == [1] and w0["rows"]["oracle"]["seeds"] == [0] and w0["note"] == "first"
+    assert w0["gains_vs_raw"]["oracle"] == {"seeds": [], "mAP": []}, "no seed in common: no gain claimed"
+    assert doc["worlds"]["world_seed_7"]["rows"]["raw"]["mAP"] == [45.0]
+    with pytest.raises(DataError, match="not a benchmark"):
+        merge_world({"table": "seg2d_table1", "unit": "percent"}, world_entry("benchmark", 0, {"raw": r0}), "x")
+
+
+def test_publish_script_writes_the_layout_from_run_folders(tmp_path, capsys):
+    seg = _seg_run(tmp_path / "seg2d" / "lwsis_s0", 0)
+    raw = _det_run(tmp_path / "det3d" / "raw_s0", 0, 0.48, train_map=0.6)
+    lw = _det_run(tmp_path / "det3d" / "lwsis_s0", 0, 0.53, source=_seg_source(seg), train_map=0.66)
+    out = tmp_path / "docs" / "benchmark.json"
+    script = load_script("publish_benchmark")
+    assert script.main(["--world-seed", "2", "--row", "raw", str(raw), "--row", "lwsis", str(lw),
+                        "--note", "by hand", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    w = doc["worlds"]["world_seed_2"]
+    assert w["world_seed"] == 2 and w["world"] == "benchmark" and w["note"] == "by hand"
+    assert w["rows"]["lwsis"]["seg2d"]["runs"] == [str(seg)]
+    assert np.isclose(w["gains_vs_raw"]["lwsis"]["mAP"][0], 5.0)
+    assert "world_seed_2 lwsis - raw: seeds [0]" in capsys.readouterr().out
+    assert script.main(["--row", "raw", str(lw), "--out", str(out)]) == 2, "a painted run is no raw row"
+    assert json.loads(out.read_text()) == doc, "a refused publish leaves the file as it was"
