@@ -187,5 +187,38 @@ def merge_world(doc: Mapping[str, Any] | None, entry: Mapping[str, Any], commit:
     return out
 
 
+
+
+def _fmt(values: Sequence[float]) -> str:
+    m = sum(values) / len(values)
+    if len(values) == 1:
+        return f"{m:.1f}"
+    sd = (sum((v - m) ** 2 for v in values) / (len(values) - 1)) ** 0.5
+    return f"{m:.1f} ± {sd:.1f}"
+
+
+def world_markdown(entry: Mapping[str, Any]) -> str:
+    """One world's Table 3 (mean ± sample std over each row's seeds) and its per-seed mAP with the gains
+    over raw paired by seed, as docs/RESULTS.md shows them."""
+    from experiment.config import ROW_TITLES
+    cols = ["mAP", "NDS", *DETECTION_CLASSES]
+    lines = ["| " + " | ".join(["row", "seeds", *(c.replace("_", " ") for c in cols)]) + " |",
+             "|---" * (len(cols) + 2) + "|"]
+    for name, r in entry["rows"].items():
+        cells = [_fmt(r["mAP"]), _fmt(r["NDS"]), *(_fmt(r["per_class"][c]) for c in DETECTION_CLASSES)]
+        lines.append(f"| {ROW_TITLES[name]} | {', '.join(map(str, r['seeds']))} | " + " | ".join(cells) + " |")
+    seeds = sorted({s for r in entry["rows"].values() for s in r["seeds"]})
+    names = list(entry["rows"])
+    lines += ["", "| seed | " + " | ".join(names) + " | " + " | ".join(f"{n} − raw" for n in names[1:]) + " |",
+              "|---" * (2 * len(names)) + "|"]
+    for s in seeds:
+        m = {n: dict(zip(r["seeds"], r["mAP"])).get(s) for n, r in entry["rows"].items()}
+        gains = [dict(zip(g["seeds"], g["mAP"])).get(s) for g in entry["gains_vs_raw"].values()]
+        show = [("—" if v is None else f"{v:.1f}") for v in m.values()]
+        show += [("—" if g is None else f"{g:+.1f}") for g in gains]
+        lines.append(f"| {s} | " + " | ".join(show) + " |")
+    return "\n".join(lines)
+
+
 __all__ = ["det3d_seed", "seg2d_seed", "seg2d_run_of", "benchmark_row", "gains_vs_raw", "world_entry",
-           "merge_world", "world_key", "TABLE"]
+           "merge_world", "world_markdown", "world_key", "TABLE"]

@@ -15,6 +15,7 @@ Table 3 row, its runs in any seed order:
 ``--seg2d ROW RUN ...`` names the seg2d runs (``train/`` + ``eval/``) that painted a segmenter row, in the
 order of that row's ``--row`` runs; without it they are read from each detector's ``run.json``. Rows named
 replace the same rows of that world; other rows and worlds stay. Every number is read from the runs' files.
+--markdown prints the world's Table 3 (mean ± std over each row's seeds) and its per-seed gains over raw.
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiment.results_json import benchmark_row, merge_world, world_entry
+from experiment.results_json import benchmark_row, merge_world, world_entry, world_markdown
 from scenes.errors import DataError
 from scenes.fileio import atomic_write_json, read_json
 from scenes.provenance import git_commit
@@ -63,6 +64,7 @@ def main(argv=None) -> int:
     ap.add_argument("--train-split", default="synthetic_train", help="the training split whose mAP is reported")
     ap.add_argument("--note", default="", help="what the world's rows are (kept when not given)")
     ap.add_argument("--out", default=str(REPO / "docs" / "results" / "benchmark.json"))
+    ap.add_argument("--markdown", action="store_true", help="print the world's Table 3 and per-seed gains")
     args = ap.parse_args(argv)
     try:
         if args.experiment:
@@ -81,6 +83,8 @@ def main(argv=None) -> int:
     for name, g in w["gains_vs_raw"].items():
         print(f"world_seed_{entry['world_seed']} {name} - raw: seeds {g['seeds']} mAP {g['mAP']}")
     print(f"wrote {out}")
+    if args.markdown:
+        print(world_markdown(w))
     return 0
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from experiment.results_json import benchmark_row, merge_world, world_entry
+from experiment.results_json import benchmark_row, merge_world, world_entry, world_markdown
 from scenes.classes import DETECTION_CLASSES
 from scenes.errors import DataError
 from tests_common import load_script
@@ -62,6 +62,9 @@ def test_a_row_is_percent_per_seed_sorted_and_gains_pair_by_seed(tmp_path):
     assert list(w["rows"]) == ["raw", "lwsis"]
     assert w["gains_vs_raw"]["lwsis"]["seeds"] == [1]
     assert w["gains_vs_raw"]["lwsis"]["mAP"] == [pytest.approx(7.0)]
+    md = world_markdown(w)
+    assert "| CenterPoint (raw) | 0, 1 | 45.0 ± 7.1 | 22.5 ± 3.5 |" in md
+    assert "| 0 | 50.0 | — | — |" in md and "| 1 | 40.0 | 47.0 | +7.0 |" in md, "gains only where a seed has both"
 
 
 def test_a_row_refuses_input_that_is_not_its_own(tmp_path):
@@ -127,12 +130,14 @@ def test_publish_script_writes_the_layout_from_run_folders(tmp_path, capsys):
     out = tmp_path / "docs" / "benchmark.json"
     script = load_script("publish_benchmark")
     assert script.main(["--world-seed", "2", "--row", "raw", str(raw), "--row", "lwsis", str(lw),
-                        "--note", "by hand", "--out", str(out)]) == 0
+                        "--note", "by hand", "--out", str(out), "--markdown"]) == 0
     doc = json.loads(out.read_text())
     w = doc["worlds"]["world_seed_2"]
     assert w["world_seed"] == 2 and w["world"] == "benchmark" and w["note"] == "by hand"
     assert w["rows"]["lwsis"]["seg2d"]["runs"] == [str(seg)]
     assert np.isclose(w["gains_vs_raw"]["lwsis"]["mAP"][0], 5.0)
-    assert "world_seed_2 lwsis - raw: seeds [0]" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "world_seed_2 lwsis - raw: seeds [0]" in printed
+    assert "| Painted with LWSIS | 0 | 53.0 | 26.5 | 26.5 |" in printed and "| 0 | 48.0 | 53.0 | +5.0 |" in printed
     assert script.main(["--row", "raw", str(lw), "--out", str(out)]) == 2, "a painted run is no raw row"
     assert json.loads(out.read_text()) == doc, "a refused publish leaves the file as it was"
