@@ -90,6 +90,9 @@ class Det3DStageConfig:
     # cores 2 processes step 1.5x faster than 1 (docs/BENCHMARKS.md, "Two cores for one training").
     # The same training up to float rounding; a value other than 1 enters the stage key.
     processes: int = 1
+    # Also evaluate each detector on the training split (unaugmented), so underfitting shows beside val:
+    # train_mAP in benchmark.json. Costs one more evaluation per run (480 keyframes: ~5 min at 1 thread).
+    eval_train: bool = False
 
     def __post_init__(self):
         require(self.processes >= 1, "processes", "must be >= 1")

@@ -180,17 +180,19 @@ class Recipe:
         gt_db = self.layout.out / "det3d" / "gt_database" / source  # shared by the seeds of a row
         sets = [a for o in (*c.overrides, f"train.seed={seed}") for a in ("--set", o)]
         threads = ["--threads", str(c.threads)] if c.threads else []
+        also = ["--eval-also", d.train_split] if c.eval_train else []
 
         def run(f: Path, resume: bool) -> None:
             again = ["--resume"] if (f / "checkpoint.pt").is_file() else []
             run_command([*det3d_launcher(c.processes), SCRIPTS / "train_det3d.py", "--config", repo_path(config),
                          *self._data_args(),
                          "--train-split", d.train_split, "--val-split", d.val_split, *painted, "--out", f,
-                         "--gt-db", gt_db, "--device", self.cfg.device, *threads, *sets, *again],
+                         "--gt-db", gt_db, "--device", self.cfg.device, *threads, *also, *sets, *again],
                         f / "log.txt", f"det3d {row} seed {seed}")
         key = {"data": self._keys["data"], "row": row, "config": _yaml(config), "overrides": list(c.overrides),
                "seed": seed, "painted": self._keys.get(f"paint/{source}"),
-               **({"processes": c.processes} if c.processes > 1 else {})}   # 1: the keys of earlier runs
+               **({"processes": c.processes} if c.processes > 1 else {}),   # 1: the keys of earlier runs
+               **({"eval_train": True} if c.eval_train else {})}
         return Stage(f"det3d {row} seed {seed}", folder, key, run,
                      {"metrics": str(folder / f"metrics_{d.val_split}.json"),
                       "results": str(folder / f"results_{d.val_split}.json")})

@@ -30,6 +30,8 @@ det3d:
   # 2 DDP processes of 1 thread: 1.51x the 1-process step on 2 cores (spconv's CPU convs are
   # single-threaded; docs/BENCHMARKS.md "Two cores for one training"). Same training up to float rounding.
   processes: 2
+  # the training split's mAP beside val's, so underfitting shows (benchmark.json train_mAP): ~5 min per run
+  eval_train: true
 notes: >
   The measurement. Every row has the same detector config and seed except for the painted channels;
   the segmenters never read ground-truth masks (the oracle row does, by definition); the validation

@@ -68,3 +68,21 @@ def test_det3d_processes_launch_torchrun_and_enter_only_the_detector_keys(tmp_pa
     det3d = {n for n in one if n.startswith("det3d")}
     assert det3d and all(one[n] != two[n] for n in det3d)
     assert all(one[n] == two[n] for n in one if n not in det3d)
+
+
+def test_eval_train_adds_the_training_split_evaluation_to_the_detector_runs_only(tmp_path, monkeypatch):
+    import experiment.recipe as recipe_mod
+
+    def stages(overrides):
+        return {s.name: s for s in Recipe(load_experiment("configs/experiment/tiny.yaml", overrides), tmp_path / "r").stages()}
+    off, on = stages([]), stages(["det3d.eval_train=true"])
+    det3d = [n for n in off if n.startswith("det3d")]
+    assert all(off[n].key_hash != on[n].key_hash for n in det3d)
+    assert all(off[n].key_hash == on[n].key_hash for n in off if n not in det3d)
+    seen = []
+    monkeypatch.setattr(recipe_mod, "run_command", lambda cmd, log, stage: seen.append([str(c) for c in cmd]))
+    for s in (off[det3d[0]], on[det3d[0]]):
+        s.run(tmp_path / "f", False)
+    assert "--eval-also" not in seen[0]
+    i = seen[1].index("--eval-also")
+    assert seen[1][i + 1] == "synthetic_train"
