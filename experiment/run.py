@@ -154,7 +154,9 @@ def render_markdown(cfg: ExperimentConfig, report: dict) -> str:
     lines += [f"| {name} | {s['wall_s']:.0f} | {s['attempts']} | {_short_commit(s.get('git'), s.get('git_at_finish'))} |"
               for name, s in prov["stages"].items()]
     d = prov["data"]
-    lines += ["", f"Data: `{d['dataroot']}` version `{d['version']}`; "
+    world = (f"the synthetic world `{cfg.data.world}` generated with world seed {cfg.data.world_seed}"
+             if cfg.data.world else "a nuScenes dataroot")
+    lines += ["", f"Data: {world}, at `{d['dataroot']}` version `{d['version']}`; "
               + "; ".join(f"{k}: {v['samples']} samples / {v['scenes']} scenes" for k, v in d["splits"].items()) + ".",
               "", "Configuration: `experiment_config.json` beside this report; every stage's command and output "
               "is in its folder's `log.txt`.", ""]

@@ -72,6 +72,9 @@ def test_train_script_on_painted_store(tmp_path):
     assert (out / "model.pt").is_file() and (out / "config.yaml").is_file()
     run = json.loads((out / "run.json").read_text())
     assert run["epochs_done"] == 1 and run["commit"] and "mean_ap" in run
+    # run.json names its input: the training split and the painting store that covered it
+    assert run["input"]["split"] == "fixture_train" and run["val_split"] == "fixture_val"
+    assert run["input"]["painted"]["store"] == str((tmp_path / "painted" / "fixture_train").resolve())
     preds, meta = read_results(out / "results_fixture_val.json")
     assert meta["use_camera"] and meta["use_lidar"]
     # the GT database was cut from the painted training clouds: every object point carries scores

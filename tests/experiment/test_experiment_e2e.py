@@ -22,7 +22,7 @@ from experiment.run import run_experiment
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "configs" / "experiment" / "tiny.yaml"
 # Two detector epochs so that a kill can land between the first checkpoint and the end.
-OVERRIDES = ["det3d.overrides=[train.epochs=2, train.batch_size=1]"]
+OVERRIDES = ["det3d.overrides=[train.epochs=2, train.batch_size=1]", "det3d.eval_train=true"]
 
 pytestmark = pytest.mark.slow
 
@@ -65,6 +65,7 @@ def test_report_structure_and_every_number_computed(tiny_run):
     assert all(math.isfinite(x) for x in _numbers(report))
     md = (tiny_run / "report.md").read_text()
     assert "Painted with LWSIS" in md and "Δ (LWSIS − raw)" in md and "mask AP" in md
+    assert "generated with world seed 0" in md, "the report states the world seed"
     assert not re.search(r"\b(TODO|TBD|nan|NaN|None|inf)\b", md)
     for rel in report["figures"].values():
         png = tiny_run / rel
@@ -87,6 +88,7 @@ def test_the_benchmark_entry_equals_the_report_and_carries_the_stage_times(tiny_
         assert row["mAP"][0] == pytest.approx(t3["rows"][name]["columns"]["mAP"]["values"][0], abs=1e-3)
         assert row["per_class"]["car"][0] == pytest.approx(t3["rows"][name]["columns"]["car"]["values"][0], abs=1e-3)
         assert row["stage_wall_s"]["det3d"] == [stages[f"det3d {name} seed 0"]["wall_s"]]
+        assert row["train_mAP"][0] is not None and 0 <= row["train_mAP"][0] <= 100   # det3d.eval_train
     lw = entry["rows"]["lwsis"]
     assert lw["seg2d"]["variant"] == "lwsis" and lw["stage_wall_s"]["paint"] == [stages["paint lwsis_s0"]["wall_s"]]
     assert lw["seg2d"]["mask_AP"][0] == pytest.approx(
@@ -130,3 +132,10 @@ def test_killed_during_detector_training_resumes_to_the_same_report(tiny_run, tm
     b = json.loads((out / "report.json").read_text())["table3"]
     assert a["rows"] == b["rows"] and a["delta_lwsis_minus_raw"] == b["delta_lwsis_minus_raw"]
     assert a["seg2d"]["rows"] == b["seg2d"]["rows"]
+    # and benchmark.json's entry: every number, times and commits aside (the paths name each run's folder)
+    def numbers(entry):
+        aside = ("stage_wall_s", "det3d_runs", "seg2d", "commits")
+        return {r: {k: v for k, v in row.items() if k not in aside} for r, row in entry["rows"].items()}
+    ea, eb = (json.loads((o / "benchmark_world.json").read_text()) for o in (tiny_run, out))
+    assert numbers(ea) == numbers(eb) and ea["gains_vs_raw"] == eb["gains_vs_raw"]
+    assert ea["rows"]["lwsis"]["seg2d"]["mask_AP"] == eb["rows"]["lwsis"]["seg2d"]["mask_AP"]
