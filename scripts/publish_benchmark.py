@@ -23,7 +23,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiment.results_json import benchmark_row, merge_world, world_entry, world_markdown
+from experiment.results_json import benchmark_row, merge_world, world_markdown
 from scenes.errors import DataError
 from scenes.fileio import atomic_write_json, read_json
 from scenes.provenance import git_commit
@@ -73,8 +73,7 @@ def main(argv=None) -> int:
             entry = entry_from_runs(args)
         out = Path(args.out)
         doc = read_json(out, "benchmark results") if out.is_file() else None
-        merged = merge_world(doc, world_entry(entry["world"], entry["world_seed"], entry["rows"], entry.get("note", "")),
-                             git_commit().label)
+        merged = merge_world(doc, entry, git_commit().label)   # checks the merged world (raw row present)
     except DataError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

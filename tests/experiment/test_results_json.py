@@ -141,3 +141,9 @@ def test_publish_script_writes_the_layout_from_run_folders(tmp_path, capsys):
     assert "| Painted with LWSIS | 0 | 53.0 | 26.5 | 26.5 |" in printed and "| 0 | 48.0 | 53.0 | +5.0 |" in printed
     assert script.main(["--row", "raw", str(lw), "--out", str(out)]) == 2, "a painted run is no raw row"
     assert json.loads(out.read_text()) == doc, "a refused publish leaves the file as it was"
+    # a later row alone joins the world's raw row; alone in a new world it has nothing to be measured against
+    lw1 = _det_run(tmp_path / "det3d" / "lwsis_s1", 1, 0.50, source=_seg_source(_seg_run(tmp_path / "seg2d" / "l1", 1)))
+    assert script.main(["--world-seed", "2", "--row", "lwsis", str(lw), str(lw1), "--out", str(out)]) == 0
+    w = json.loads(out.read_text())["worlds"]["world_seed_2"]
+    assert w["rows"]["lwsis"]["seeds"] == [0, 1] and w["rows"]["raw"]["seeds"] == [0] and w["note"] == "by hand"
+    assert script.main(["--world-seed", "5", "--row", "lwsis", str(lw), "--out", str(out)]) == 2
