@@ -33,8 +33,10 @@ def ap_bars(collected: dict, path: Path) -> Path:
     ax.set_ylim(0, 100)
     # below the axes: inside, it hides the tallest (oracle) bars
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=len(rows), frameon=False)
-    seeds = len(next(iter(rows.values()))["seeds"])
-    ax.set_title("Per-class AP on the validation split" + (f" (mean ± std over {seeds} seeds)" if seeds > 1 else ""))
+    counts = {len(r["seeds"]) for r in rows.values()}
+    seeds = counts.pop() if len(counts) == 1 else None
+    ax.set_title("Per-class AP on the validation split" + (f" (mean ± std over {seeds} seeds)" if seeds and seeds > 1 else
+                                                           " (mean ± std over each row's seeds)" if seeds is None else ""))
     return _save(fig, path)
 
 

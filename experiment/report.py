@@ -15,7 +15,7 @@ from scenes.fileio import read_json
 COLUMNS = ("mAP", "NDS") + DETECTION_CLASSES
 
 
-def _mean_std(values: list[float]) -> dict[str, Any]:
+def mean_std(values: list[float]) -> dict[str, Any]:
     m = sum(values) / len(values)
     sd = math.sqrt(sum((v - m) ** 2 for v in values) / (len(values) - 1)) if len(values) > 1 else 0.0
     return {"mean": m, "std": sd, "values": values}
@@ -26,7 +26,7 @@ def det3d_row(summaries: list[dict]) -> dict[str, dict]:
     cols = {"mAP": [100 * s["mean_ap"] for s in summaries], "NDS": [100 * s["nd_score"] for s in summaries]}
     for c in DETECTION_CLASSES:
         cols[c] = [100 * s["mean_dist_aps"][c] for s in summaries]
-    return {k: _mean_std(v) for k, v in cols.items()}
+    return {k: mean_std(v) for k, v in cols.items()}
 
 
 def collect(cfg: ExperimentConfig, layout: Layout) -> dict[str, Any]:

@@ -14,7 +14,8 @@ from typing import Any, Mapping, Sequence
 
 import yaml
 
-from experiment.config import ROWS, SEG_ROWS
+from experiment.config import ROW_TITLES, ROWS, SEG_ROWS
+from experiment.report import mean_std
 from scenes.classes import DETECTION_CLASSES
 from scenes.errors import DataError
 from scenes.fileio import read_json
@@ -190,17 +191,26 @@ def merge_world(doc: Mapping[str, Any] | None, entry: Mapping[str, Any], commit:
 
 
 def _fmt(values: Sequence[float]) -> str:
-    m = sum(values) / len(values)
-    if len(values) == 1:
-        return f"{m:.1f}"
-    sd = (sum((v - m) ** 2 for v in values) / (len(values) - 1)) ** 0.5
-    return f"{m:.1f} ± {sd:.1f}"
+    s = mean_std(list(values))
+    return f"{s['mean']:.1f}" if len(values) == 1 else f"{s['mean']:.1f} ± {s['std']:.1f}"
+
+
+def world_collected(entry: Mapping[str, Any]) -> dict[str, Any]:
+    """A world's rows in the report's table layout (experiment.report), for its figures: per column
+    {"mean", "std", "values"} over the row's own seeds, the seeds in each row's title."""
+    rows = {}
+    for name, r in entry["rows"].items():
+        cols = {"mAP": mean_std(r["mAP"]), "NDS": mean_std(r["NDS"]),
+                **{c: mean_std(r["per_class"][c]) for c in DETECTION_CLASSES}}
+        seeds = ", ".join(map(str, r["seeds"]))
+        rows[name] = {"title": f"{ROW_TITLES[name]}, seed{'s' if len(r['seeds']) > 1 else ''} {seeds}",
+                      "seeds": r["seeds"], "columns": cols}
+    return {"rows": rows}
 
 
 def world_markdown(entry: Mapping[str, Any]) -> str:
     """One world's Table 3 (mean ± sample std over each row's seeds) and its per-seed mAP with the gains
     over raw paired by seed, as docs/RESULTS.md shows them."""
-    from experiment.config import ROW_TITLES
     cols = ["mAP", "NDS", *DETECTION_CLASSES]
     lines = ["| " + " | ".join(["row", "seeds", *(c.replace("_", " ") for c in cols)]) + " |",
              "|---" * (len(cols) + 2) + "|"]
@@ -221,4 +231,4 @@ def world_markdown(entry: Mapping[str, Any]) -> str:
 
 
 __all__ = ["det3d_seed", "seg2d_seed", "seg2d_run_of", "benchmark_row", "gains_vs_raw", "world_entry",
-           "merge_world", "world_markdown", "world_key", "TABLE"]
+           "merge_world", "world_collected", "world_markdown", "world_key", "TABLE"]

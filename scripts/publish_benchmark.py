@@ -15,7 +15,8 @@ Table 3 row, its runs in any seed order:
 ``--seg2d ROW RUN ...`` names the seg2d runs (``train/`` + ``eval/``) that painted a segmenter row, in the
 order of that row's ``--row`` runs; without it they are read from each detector's ``run.json``. Rows named
 replace the same rows of that world; other rows and worlds stay. Every number is read from the runs' files.
---markdown prints the world's Table 3 (mean ± std over each row's seeds) and its per-seed gains over raw.
+--markdown prints the world's Table 3 (mean ± std over each row's seeds) and its per-seed gains over raw;
+--figure PNG draws its per-class AP bars.
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiment.results_json import benchmark_row, merge_world, world_markdown
+from experiment.results_json import benchmark_row, merge_world, world_collected, world_markdown
 from scenes.errors import DataError
 from scenes.fileio import atomic_write_json, read_json
 from scenes.provenance import git_commit
@@ -65,6 +66,7 @@ def main(argv=None) -> int:
     ap.add_argument("--note", default="", help="what the world's rows are (kept when not given)")
     ap.add_argument("--out", default=str(REPO / "docs" / "results" / "benchmark.json"))
     ap.add_argument("--markdown", action="store_true", help="print the world's Table 3 and per-seed gains")
+    ap.add_argument("--figure", help="draw the world's per-class AP bars (mean ± std over each row's seeds) to this PNG")
     args = ap.parse_args(argv)
     try:
         if args.experiment:
@@ -84,6 +86,9 @@ def main(argv=None) -> int:
     print(f"wrote {out}")
     if args.markdown:
         print(world_markdown(w))
+    if args.figure:
+        from experiment.figures import ap_bars
+        print(f"figure: {ap_bars(world_collected(w), Path(args.figure))}")
     return 0
 
 

@@ -130,7 +130,8 @@ def test_publish_script_writes_the_layout_from_run_folders(tmp_path, capsys):
     out = tmp_path / "docs" / "benchmark.json"
     script = load_script("publish_benchmark")
     assert script.main(["--world-seed", "2", "--row", "raw", str(raw), "--row", "lwsis", str(lw),
-                        "--note", "by hand", "--out", str(out), "--markdown"]) == 0
+                        "--note", "by hand", "--out", str(out), "--markdown", "--figure", str(tmp_path / "bars.png")]) == 0
+    assert (tmp_path / "bars.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     doc = json.loads(out.read_text())
     w = doc["worlds"]["world_seed_2"]
     assert w["world_seed"] == 2 and w["world"] == "benchmark" and w["note"] == "by hand"
