@@ -6,7 +6,9 @@ r"""How a painted store paints the keyframe LiDAR points, against the ground-tru
 
 Pools every keyframe point (time lag 0) of every sample: ``bg_bleed`` is the share of the seen points
 outside every GT 3D box whose top score is a foreground class (a road painted "car" shows up here);
-``fg_recall`` / ``fg_precision`` are the object points' (painting.metrics). Prints one JSON object.
+``fg_recall`` / ``fg_precision`` are the object points' (painting.metrics); ``per_class`` splits them by
+class: ``recall`` over the seen points inside that class's boxes, ``precision`` over the seen points painted
+that class, ``bg_share`` the part of those painted from outside every box. Prints one JSON object.
 """
 from __future__ import annotations
 
@@ -28,12 +30,15 @@ def main(argv=None) -> int:
     from painting.metrics import gt_channels, seen_and_argmax
     from painting.store import PaintedStore
     from scenes import NuScenesReader
+    from scenes.classes import DETECTION_CLASSES
     from scenes.layout import RAW_FIELDS
 
     store = PaintedStore(args.store)
     reader = NuScenesReader(args.data, args.version, args.split, nsweeps=1)
     lag = RAW_FIELDS.index("time_lag")
     counts = dict.fromkeys(("bg_seen", "bg_painted_fg", "fg_seen", "fg_right", "pred_fg", "pred_fg_right"), 0)
+    k = len(DETECTION_CLASSES) + 1                     # channel 0 is background (docs/CONVENTIONS.md)
+    per = {n: np.zeros(k, np.int64) for n in ("seen", "right", "pred", "pred_bg")}
     samples = 0
     for token in store.tokens:
         painted = store.load(token)
@@ -48,11 +53,20 @@ def main(argv=None) -> int:
         counts["fg_right"] += int((fg & seen & (pred == gt)).sum())
         counts["pred_fg"] += int((seen & (pred > 0)).sum())
         counts["pred_fg_right"] += int((seen & (pred > 0) & (pred == gt)).sum())
+        per["seen"] += np.bincount(gt[seen], minlength=k)
+        per["right"] += np.bincount(gt[seen & (pred == gt)], minlength=k)
+        per["pred"] += np.bincount(pred[seen], minlength=k)
+        per["pred_bg"] += np.bincount(pred[seen & ~fg], minlength=k)
         samples += 1
     ratio = lambda a, b: round(100.0 * counts[a] / counts[b], 3) if counts[b] else None  # noqa: E731
+    pct = lambda a, b: round(100.0 * int(a) / int(b), 3) if b else None  # noqa: E731
+    per_class = {c: {"recall": pct(per["right"][i], per["seen"][i]), "precision": pct(per["right"][i], per["pred"][i]),
+                     "bg_share": pct(per["pred_bg"][i], per["pred"][i]), "seen": int(per["seen"][i]),
+                     "painted": int(per["pred"][i])}
+                 for i, c in enumerate(DETECTION_CLASSES, start=1)}
     print(json.dumps({"store": args.store, "samples": samples, "bg_bleed": ratio("bg_painted_fg", "bg_seen"),
                       "fg_recall": ratio("fg_right", "fg_seen"), "fg_precision": ratio("pred_fg_right", "pred_fg"),
-                      "unit": "percent of keyframe points", **counts}, indent=1))
+                      "unit": "percent of keyframe points", **counts, "per_class": per_class}, indent=1))
     return 0 if samples else 2
 
 

@@ -11,6 +11,7 @@ from painting.job import DatasetSpec, PaintJob, run_job
 from painting.metrics import gt_channels, seen_and_argmax
 from painting.sources import OracleSource
 from painting.store import PaintedStore
+from scenes.classes import DETECTION_CLASSES
 from scenes.layout import RAW_FIELDS
 from scenes.synthetic import VAL_SPLIT, VERSION
 from tests_common import load_script
@@ -40,3 +41,15 @@ def test_bleed_and_recall_pool_the_keyframe_points(tiny_world_root, tmp_path, ca
     # GT masks paint object points right almost always; parallax makes some background bleed.
     assert out["fg_recall"] > 85.0 and 0.0 < out["bg_bleed"] < 20.0
     assert np.isclose(out["fg_precision"], 100.0 * out["pred_fg_right"] / out["pred_fg"], atol=1e-3)
+    # per class: the counts add up to the pooled ones, and each ratio is its own counts'
+    pc = out["per_class"]
+    assert set(pc) == set(DETECTION_CLASSES)
+    assert sum(c["seen"] for c in pc.values()) == out["fg_seen"]
+    assert sum(c["painted"] for c in pc.values()) == out["pred_fg"]
+    for c in pc.values():
+        if c["seen"]:
+            assert 0.0 <= c["recall"] <= 100.0
+    right = sum(c["recall"] * c["seen"] / 100.0 for c in pc.values() if c["seen"])
+    assert np.isclose(right, out["fg_right"], rtol=1e-4)
+    bg = sum(c["bg_share"] * c["painted"] / 100.0 for c in pc.values() if c["painted"])
+    assert np.isclose(bg, out["bg_painted_fg"], rtol=1e-4)
