@@ -26,6 +26,16 @@ def machine() -> dict:
     return info
 
 
+def folder_bytes(path: str | Path) -> int:
+    """Bytes of the files under ``path`` (0 if absent); links are not followed, so nothing counts twice."""
+    total = 0
+    for root, _dirs, files in os.walk(path):
+        for f in files:
+            st = os.lstat(os.path.join(root, f))
+            total += st.st_size
+    return total
+
+
 def now_iso() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 

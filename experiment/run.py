@@ -9,7 +9,7 @@ import numpy as np
 
 from experiment import figures
 from experiment.config import ROW_TITLES, SEG_ROWS, ExperimentConfig
-from experiment.provenance import machine, now_iso
+from experiment.provenance import folder_bytes, machine, now_iso
 from scenes.provenance import git_commit
 from experiment.recipe import Layout, Recipe, paint_source
 from experiment.report import collect, positive_classes, table3_markdown
@@ -65,7 +65,8 @@ def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float)
                                     "git": r.get("git"), "git_at_finish": r.get("git_at_finish"),
                                     "skipped_this_run": r["skipped"]}
                              for name, r in records.items()},
-                  "data": read_json(out / "stages" / "data" / "data.json", "data summary")}
+                  "data": read_json(out / "stages" / "data" / "data.json", "data summary"),
+                  "disk_bytes": disk_usage(cfg, layout)}
     report = {"name": cfg.name, "table3": collected, "figures": {k: str(v.relative_to(out)) for k, v in figs.items()},
               "provenance": provenance}
     atomic_write_json(out / "report.json", report, indent=2)
@@ -73,6 +74,21 @@ def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float)
     if cfg.data.world:
         atomic_write_json(out / "benchmark_world.json", benchmark_world(cfg, layout, records), indent=1)
     return report
+
+
+def disk_usage(cfg: ExperimentConfig, layout: Layout) -> dict:
+    """Bytes on disk: the world, what each seed alone wrote (its segmenters, painted stores, detectors and
+    their GT databases) and what the seeds share (the oracle's store, the raw and oracle GT databases)."""
+    gt_db = layout.out / "det3d" / "gt_database"
+    per_seed = {}
+    for seed in cfg.seeds:
+        own = [paint_source(r, seed) for r in cfg.painted_rows if paint_source(r, seed) != "oracle"]
+        parts = ([layout.seg2d(v, seed) for v in cfg.seg2d.variants] + [layout.det3d(r, seed) for r in cfg.rows]
+                 + [layout.painted(s) for s in own] + [gt_db / s for s in own])
+        per_seed[str(seed)] = sum(folder_bytes(p) for p in parts)
+    shared = [layout.painted("oracle"), gt_db / "raw", gt_db / "oracle"]
+    return {"world": folder_bytes(layout.world()), "per_seed": per_seed,
+            "shared_by_seeds": sum(folder_bytes(p) for p in shared), "total": folder_bytes(layout.out)}
 
 
 def benchmark_world(cfg: ExperimentConfig, layout: Layout, records: dict) -> dict:
@@ -156,6 +172,12 @@ def render_markdown(cfg: ExperimentConfig, report: dict) -> str:
     d = prov["data"]
     world = (f"the synthetic world `{cfg.data.world}` generated with world seed {cfg.data.world_seed}"
              if cfg.data.world else "a nuScenes dataroot")
+    disk = prov["disk_bytes"]
+    gb = lambda b: f"{b / 1e9:.2f} GB"  # noqa: E731
+    lines += ["", f"Disk: world {gb(disk['world'])}; per seed (its segmenters, painted stores and detectors) "
+              + ", ".join(f"seed {k} {gb(v)}" for k, v in disk["per_seed"].items())
+              + f"; shared by the seeds (oracle store, raw and oracle GT databases) {gb(disk['shared_by_seeds'])}; "
+              f"the whole run folder {gb(disk['total'])}."]
     lines += ["", f"Data: {world}, at `{d['dataroot']}` version `{d['version']}`; "
               + "; ".join(f"{k}: {v['samples']} samples / {v['scenes']} scenes" for k, v in d["splits"].items()) + ".",
               "", "Configuration: `experiment_config.json` beside this report; every stage's command and output "

@@ -66,6 +66,10 @@ def test_report_structure_and_every_number_computed(tiny_run):
     md = (tiny_run / "report.md").read_text()
     assert "Painted with LWSIS" in md and "Δ (LWSIS − raw)" in md and "mask AP" in md
     assert "generated with world seed 0" in md, "the report states the world seed"
+    disk = report["provenance"]["disk_bytes"]
+    assert disk["world"] > 0 and disk["per_seed"]["0"] > 0 and disk["shared_by_seeds"] > 0
+    assert disk["world"] + disk["per_seed"]["0"] + disk["shared_by_seeds"] <= disk["total"]
+    assert "Disk: world" in md and "seed 0" in md
     assert not re.search(r"\b(TODO|TBD|nan|NaN|None|inf)\b", md)
     for rel in report["figures"].values():
         png = tiny_run / rel

@@ -40,3 +40,15 @@ def test_short_commit_marks_dirty_and_missing_records():
     assert _short_commit({"commit": "0123456789abcdef", "dirty": True}) == "`0123456789ab` +dirty"
     assert _short_commit({"commit": "0123456789abcdef", "dirty": False}) == "`0123456789ab`"
     assert _short_commit(None) == "not recorded"
+
+
+def test_folder_bytes_counts_files_once_and_not_through_links(tmp_path):
+    from experiment.provenance import folder_bytes
+    (tmp_path / "a" / "b").mkdir(parents=True)
+    (tmp_path / "a" / "x.bin").write_bytes(b"0" * 10)
+    (tmp_path / "a" / "b" / "y.bin").write_bytes(b"0" * 20)
+    (tmp_path / "elsewhere").mkdir()
+    (tmp_path / "elsewhere" / "big.bin").write_bytes(b"0" * 1000)
+    (tmp_path / "a" / "link").symlink_to(tmp_path / "elsewhere", target_is_directory=True)
+    assert folder_bytes(tmp_path / "a") == 30   # the linked folder is not walked
+    assert folder_bytes(tmp_path / "missing") == 0
