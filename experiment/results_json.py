@@ -133,6 +133,9 @@ def benchmark_row(row: str, det3d_runs: Sequence[str | Path], val_split: str, tr
         raise DataError(dets[0]["run"], "seed", f"row {row!r} lists seed {seeds} twice")
     for d in dets:
         _check_source(row, d)
+    if seg2d_runs is not None and (SEG_ROWS.get(row) is None or len(seg2d_runs) != len(dets)):
+        takes = "one seg2d run per detector run" if SEG_ROWS.get(row) else "no seg2d runs"
+        raise DataError(row, "seg2d", f"row {row!r} takes {takes}, got {len(seg2d_runs)} for {len(dets)}")
     seg = _seg2d_block(row, dets, None if seg2d_runs is None else [seg2d_runs[i] for i in order])
     out = {"seeds": seeds, "mAP": [d["mAP"] for d in dets], "NDS": [d["NDS"] for d in dets],
            "per_class": {c: [d["per_class"][c] for d in dets] for c in DETECTION_CLASSES},

@@ -88,6 +88,10 @@ def test_a_segmenter_row_needs_its_weak_variant_at_the_same_seed(tmp_path):
                              ("seed", _seg_run(tmp_path / "s1", 1), "seg2d seed 1")):
         with pytest.raises(DataError, match=match):
             benchmark_row("lwsis", [det], "synthetic_val", seg2d_runs=[seg])
+    with pytest.raises(DataError, match="one seg2d run per detector run, got 0 for 1"):
+        benchmark_row("lwsis", [det], "synthetic_val", seg2d_runs=[])
+    with pytest.raises(DataError, match="takes no seg2d runs"):
+        benchmark_row("raw", [_det_run(tmp_path / "raw0", 0, 0.4)], "synthetic_val", seg2d_runs=[tmp_path / "gt"])
     ok = benchmark_row("boxinst", [det], "synthetic_val", seg2d_runs=[_seg_run(tmp_path / "bx0", 0, "boxinst", 14.0)])
     assert ok["seg2d"] == {"variant": "boxinst", "mask_AP": [14.0], "commits": ["s"], "runs": [str(tmp_path / "bx0")]}
 
