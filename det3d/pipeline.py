@@ -63,15 +63,20 @@ def open_reader(spec: DataSpec, cfg: DetectorConfig) -> NuScenesReader:
     return NuScenesReader(spec.dataroot, spec.version, spec.split, nsweeps=cfg.points.nsweeps, cameras=())
 
 
+def store_candidates(spec: DataSpec) -> tuple[Path, Path]:
+    """Where a split's painting store may be: ``painted/<split>``, then ``painted`` itself."""
+    root = Path(spec.painted)
+    return root / spec.split, root
+
+
 def open_painted(spec: DataSpec, reader: NuScenesReader, cfg: DetectorConfig) -> PaintedSource | None:
     """The painting store holding every sample of the split, ``painted/<split>`` or ``painted`` itself; None
     for raw input (no ``--painted``). ``det3d.dataset.input_config`` then checks ``cfg`` against it."""
     if not spec.painted:
         return None
     from painting.store import PaintedStore
-    root = Path(spec.painted)
     tried = []
-    for cand in (root / spec.split, root):
+    for cand in store_candidates(spec):
         if not (cand / "manifest.json").is_file():
             tried.append(f"{cand} (no manifest.json)")
             continue
@@ -84,7 +89,7 @@ def open_painted(spec: DataSpec, reader: NuScenesReader, cfg: DetectorConfig) ->
         if not missing:
             return store
         tried.append(f"{cand} ({len(missing)} of the split's samples missing)")
-    raise DataError(root, "--painted", f"no painting store covers split {spec.split!r}: tried " + "; ".join(tried))
+    raise DataError(spec.painted, "--painted", f"no painting store covers split {spec.split!r}: tried " + "; ".join(tried))
 
 
 def prepare_gt_database(cfg: DetectorConfig, reader: NuScenesReader, painted: PaintedSource | None,
@@ -188,8 +193,8 @@ def input_record(spec: DataSpec) -> dict[str, Any]:
     rec: dict[str, Any] = {"dataroot": str(Path(spec.dataroot).resolve()), "version": spec.version,
                            "split": spec.split, "painted": None}
     if spec.painted:
-        root = Path(spec.painted)
-        store = next((c for c in (root / spec.split, root) if (c / "manifest.json").is_file()), root)
+        candidates = store_candidates(spec)
+        store = next((c for c in candidates if (c / "manifest.json").is_file()), candidates[1])
         manifest = read_json(store / "manifest.json", "painting store manifest")
         rec["painted"] = {"store": str(store.resolve()), "config_hash": manifest.get("config_hash"),
                           "source": manifest.get("source")}

@@ -34,9 +34,12 @@ def ap_bars(collected: dict, path: Path) -> Path:
     # below the axes: inside, it hides the tallest (oracle) bars
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.15), ncol=len(rows), frameon=False)
     counts = {len(r["seeds"]) for r in rows.values()}
-    seeds = counts.pop() if len(counts) == 1 else None
-    ax.set_title("Per-class AP on the validation split" + (f" (mean ± std over {seeds} seeds)" if seeds and seeds > 1 else
-                                                           " (mean ± std over each row's seeds)" if seeds is None else ""))
+    if len(counts) > 1:
+        spread = " (mean ± std over each row's seeds)"
+    else:
+        n = counts.pop()
+        spread = f" (mean ± std over {n} seeds)" if n > 1 else ""
+    ax.set_title("Per-class AP on the validation split" + spread)
     return _save(fig, path)
 
 

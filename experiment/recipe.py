@@ -54,6 +54,10 @@ class Layout:
     def det3d(self, row: str, seed: int) -> Path:
         return self.out / "det3d" / f"{row}_s{seed}"
 
+    def gt_database(self, source: str) -> Path:
+        """The GT-sampling database of one input (``raw``, ``oracle`` or a painted store's source)."""
+        return self.out / "det3d" / "gt_database" / source
+
 
 def det3d_launcher(processes: int) -> list:
     """The interpreter, or torchrun on this machine alone when a detector run is split over processes."""
@@ -177,7 +181,7 @@ class Recipe:
         config = c.painted if row != "raw" and c.painted else c.raw    # the row is recorded in the stage key
         painted = [] if row == "raw" else ["--painted", str(self.layout.painted(paint_source(row, seed)))]
         source = "raw" if row == "raw" else paint_source(row, seed)
-        gt_db = self.layout.out / "det3d" / "gt_database" / source  # shared by the seeds of a row
+        gt_db = self.layout.gt_database(source)  # shared by the seeds of a row
         sets = [a for o in (*c.overrides, f"train.seed={seed}") for a in ("--set", o)]
         threads = ["--threads", str(c.threads)] if c.threads else []
         also = ["--eval-also", d.train_split] if c.eval_train else []

@@ -57,7 +57,8 @@ def collect(cfg: ExperimentConfig, layout: Layout) -> dict[str, Any]:
             "columns": list(COLUMNS)}
 
 
-def _cell(stat: dict, seeds: int) -> str:
+def cell(stat: dict, seeds: int) -> str:
+    """A table cell: the mean, with ± the std when there are several seeds."""
     return f"{stat['mean']:.1f} ± {stat['std']:.1f}" if seeds > 1 else f"{stat['mean']:.1f}"
 
 
@@ -67,7 +68,7 @@ def table3_markdown(collected: dict) -> str:
     lines = [head, "|---" * (len(cols) + 1) + "|"]
     for row in collected["rows"].values():
         n = len(row["seeds"])
-        lines.append(f"| {row['title']} | " + " | ".join(_cell(row["columns"][c], n) for c in cols) + " |")
+        lines.append(f"| {row['title']} | " + " | ".join(cell(row["columns"][c], n) for c in cols) + " |")
     if collected["delta_lwsis_minus_raw"] is not None:
         d = collected["delta_lwsis_minus_raw"]
         lines.append("| **Δ (LWSIS − raw)** | " + " | ".join(f"{d[c]:+.1f}" for c in cols) + " |")

@@ -15,7 +15,7 @@ from typing import Any, Mapping, Sequence
 import yaml
 
 from experiment.config import ROW_TITLES, ROWS, SEG_ROWS
-from experiment.report import mean_std
+from experiment.report import cell, mean_std
 from scenes.classes import DETECTION_CLASSES
 from scenes.errors import DataError
 from scenes.fileio import read_json
@@ -56,8 +56,9 @@ def det3d_seed(run: str | Path, val_split: str, train_split: str | None = None) 
            "per_class": {c: _pct(m["mean_dist_aps"][c]) for c in DETECTION_CLASSES},
            "train_mAP": None, "commit": info.get("commit"), "det3d_wall_s": info.get("wall_s"),
            "input": info.get("input"), "run": str(run)}
-    if train_split is not None and (run / f"metrics_{split_label(train_split)}.json").is_file():
-        out["train_mAP"] = _pct(read_json(run / f"metrics_{split_label(train_split)}.json", "det3d metrics")["mean_ap"])
+    train = None if train_split is None else run / f"metrics_{split_label(train_split)}.json"
+    if train is not None and train.is_file():
+        out["train_mAP"] = _pct(read_json(train, "det3d metrics")["mean_ap"])
     return out
 
 
@@ -193,11 +194,6 @@ def merge_world(doc: Mapping[str, Any] | None, entry: Mapping[str, Any], commit:
 
 
 
-def _fmt(values: Sequence[float]) -> str:
-    s = mean_std(list(values))
-    return f"{s['mean']:.1f}" if len(values) == 1 else f"{s['mean']:.1f} ± {s['std']:.1f}"
-
-
 def world_collected(entry: Mapping[str, Any]) -> dict[str, Any]:
     """A world's rows in the report's table layout (experiment.report), for its figures: per column
     {"mean", "std", "values"} over the row's own seeds, the seeds in each row's title."""
@@ -217,8 +213,8 @@ def world_markdown(entry: Mapping[str, Any]) -> str:
     cols = ["mAP", "NDS", *DETECTION_CLASSES]
     lines = ["| " + " | ".join(["row", "seeds", *(c.replace("_", " ") for c in cols)]) + " |",
              "|---" * (len(cols) + 2) + "|"]
-    for name, r in entry["rows"].items():
-        cells = [_fmt(r["mAP"]), _fmt(r["NDS"]), *(_fmt(r["per_class"][c]) for c in DETECTION_CLASSES)]
+    for name, r in world_collected(entry)["rows"].items():
+        cells = [cell(r["columns"][c], len(r["seeds"])) for c in cols]
         lines.append(f"| {ROW_TITLES[name]} | {', '.join(map(str, r['seeds']))} | " + " | ".join(cells) + " |")
     seeds = sorted({s for r in entry["rows"].values() for s in r["seeds"]})
     names = list(entry["rows"])

@@ -79,14 +79,13 @@ def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float)
 def disk_usage(cfg: ExperimentConfig, layout: Layout) -> dict:
     """Bytes on disk: the world, what each seed alone wrote (its segmenters, painted stores, detectors and
     their GT databases) and what the seeds share (the oracle's store, the raw and oracle GT databases)."""
-    gt_db = layout.out / "det3d" / "gt_database"
     per_seed = {}
     for seed in cfg.seeds:
         own = [paint_source(r, seed) for r in cfg.painted_rows if paint_source(r, seed) != "oracle"]
         parts = ([layout.seg2d(v, seed) for v in cfg.seg2d.variants] + [layout.det3d(r, seed) for r in cfg.rows]
-                 + [layout.painted(s) for s in own] + [gt_db / s for s in own])
+                 + [layout.painted(s) for s in own] + [layout.gt_database(s) for s in own])
         per_seed[str(seed)] = sum(folder_bytes(p) for p in parts)
-    shared = [layout.painted("oracle"), gt_db / "raw", gt_db / "oracle"]
+    shared = [layout.painted("oracle"), layout.gt_database("raw"), layout.gt_database("oracle")]
     return {"world": folder_bytes(layout.world()), "per_seed": per_seed,
             "shared_by_seeds": sum(folder_bytes(p) for p in shared), "total": folder_bytes(layout.out)}
 

@@ -24,7 +24,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiment.results_json import benchmark_row, merge_world, world_collected, world_markdown
+from experiment.results_json import benchmark_row, merge_world, world_collected, world_key, world_markdown
 from scenes.errors import DataError
 from scenes.fileio import atomic_write_json, read_json
 from scenes.provenance import git_commit
@@ -80,9 +80,10 @@ def main(argv=None) -> int:
         print(f"error: {e}", file=sys.stderr)
         return 2
     atomic_write_json(out, merged, indent=1)
-    w = merged["worlds"][f"world_seed_{entry['world_seed']}"]
+    key = world_key(entry["world_seed"])
+    w = merged["worlds"][key]
     for name, g in w["gains_vs_raw"].items():
-        print(f"world_seed_{entry['world_seed']} {name} - raw: seeds {g['seeds']} mAP {g['mAP']}")
+        print(f"{key} {name} - raw: seeds {g['seeds']} mAP {g['mAP']}")
     print(f"wrote {out}")
     if args.markdown:
         print(world_markdown(w))
