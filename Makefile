@@ -37,8 +37,11 @@ demo: $(VENV)/.installed
 	$(BIN)/python scripts/run_experiment.py --config configs/experiment/quick.yaml --out runs/quick
 
 # pytest exits 5 when it collects no tests: that is a broken suite, not a pass.
+# Two workers, one per core: most tests are single-threaded; a file's tests stay on one worker, so its
+# module fixtures (the tiny recipe's run) are built once. TEST_WORKERS=0 runs them in this process.
+TEST_WORKERS ?= 2
 test: $(VENV)/.installed-test
-	@$(BIN)/python -m pytest -q tests; rc=$$?; \
+	@$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist loadfile tests; rc=$$?; \
 	if [ $$rc -eq 5 ]; then echo "pytest collected no tests: failing"; exit 1; fi; exit $$rc
 
 clean-venv:

@@ -102,6 +102,11 @@ class Det3DStageConfig:
 class ReportConfig:
     bev_sample: int = 0                  # index of the val sample drawn in the BEV figure
     preview_sample: int = 0              # index of the val sample in the painted-points figure
+    # The preset the report lists this one's differences against (every setting the tools run with).
+    compare_to: Optional[str] = None
+    # This preset's seed noise, measured once with several seeds and published (docs/results/<name>.json,
+    # scripts/publish_benchmark.py); a one-seed run quotes it to say whether its gain stands out of the noise.
+    seed_std: Optional[str] = None
 
 
 @dataclass(frozen=True)

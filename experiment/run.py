@@ -7,8 +7,8 @@ from typing import Callable
 
 import numpy as np
 
-from experiment import figures
-from experiment.config import ROW_TITLES, SEG_ROWS, ExperimentConfig
+from experiment import figures, preset_diff, seed_noise
+from experiment.config import ROW_TITLES, SEG_ROWS, ExperimentConfig, load_experiment, repo_path
 from experiment.provenance import folder_bytes, machine, now_iso
 from scenes.provenance import git_commit
 from experiment.recipe import Layout, Recipe, paint_source
@@ -39,9 +39,24 @@ def run_experiment(cfg: ExperimentConfig, out: str | Path, until: str = "report"
             break
         records[stage.name] = run_stage(stage, log)
     if until == "report":
-        write_report(cfg, out, records, time.perf_counter() - t0)
-        log(f"report: {out / 'report.md'}")
+        report = write_report(cfg, out, records, time.perf_counter() - t0)
+        log(summary_line(report, out))
     return records
+
+
+def summary_line(report: dict, out: Path) -> str:
+    """The recipe's last line: where the report is, mAP raw -> painted, and the painting segmenter's mask AP."""
+    t3 = report["table3"]
+    rows = t3["rows"]
+    painted = "lwsis" if "lwsis" in rows else next((r for r in rows if r != "raw"), None)
+    line = f"report: {out / 'report.md'}  mAP raw {rows['raw']['columns']['mAP']['mean']:.1f}"
+    if painted is None:
+        return line
+    line += f" -> {rows[painted]['title']} {rows[painted]['columns']['mAP']['mean']:.1f}"
+    seg = next((r for r in (t3["seg2d"] or {}).get("rows", []) if r["variant"] == SEG_ROWS.get(painted)), None)
+    if seg is not None:
+        line += f"; {seg['variant']} mask AP {seg['AP']['mean']:.1f}"
+    return line
 
 
 def _short_commit(git: dict | None, at_finish: dict | None = None) -> str:
@@ -68,12 +83,35 @@ def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float)
                   "data": read_json(out / "stages" / "data" / "data.json", "data summary"),
                   "disk_bytes": disk_usage(cfg, layout)}
     report = {"name": cfg.name, "table3": collected, "figures": {k: str(v.relative_to(out)) for k, v in figs.items()},
-              "provenance": provenance}
+              "provenance": provenance, "seed_noise": seed_noise_quote(cfg, collected),
+              "preset_differences": preset_differences(cfg)}
     atomic_write_json(out / "report.json", report, indent=2)
     atomic_write_bytes(out / "report.md", render_markdown(cfg, report).encode())
     if cfg.data.world:
         atomic_write_json(out / "benchmark_world.json", benchmark_world(cfg, layout, records), indent=1)
     return report
+
+
+def seed_noise_quote(cfg: ExperimentConfig, collected: dict) -> dict | None:
+    """The preset's published seed noise against this run's LWSIS gain (experiment.seed_noise); None when
+    the preset names none. A named file not yet published says so instead of failing the report."""
+    r = cfg.report
+    if r.seed_std is None or collected["delta_lwsis_minus_raw"] is None:
+        return None
+    path = repo_path(r.seed_std)
+    if not path.is_file():
+        return {"source": r.seed_std, "missing": "not published yet"}
+    gain = collected["delta_lwsis_minus_raw"]["mAP"]
+    return seed_noise.quote(seed_noise.published_noise(path, cfg.data.world_seed), gain)
+
+
+def preset_differences(cfg: ExperimentConfig) -> dict | None:
+    """Every setting this preset runs differently from ``report.compare_to`` (experiment.preset_diff)."""
+    if cfg.report.compare_to is None:
+        return None
+    ref = load_experiment(cfg.report.compare_to)
+    return {"reference": ref.name, "config": cfg.report.compare_to,
+            "settings": [{"key": k, "this": a, "reference": b} for k, a, b in preset_diff.differences(cfg, ref)]}
 
 
 def disk_usage(cfg: ExperimentConfig, layout: Layout) -> dict:
@@ -142,6 +180,24 @@ def make_figures(cfg: ExperimentConfig, layout: Layout, collected: dict) -> dict
     return out
 
 
+def _seed_noise_lines(q: dict | None) -> list[str]:
+    if q is None:
+        return []
+    if "missing" in q:
+        return [f"Seed noise: `{q['source']}` is not published yet, so this one-seed gain cannot be set against "
+                "the preset's seed std.", ""]
+    return [seed_noise.markdown(q), ""]
+
+
+def _differences_lines(cfg: ExperimentConfig, diff: dict | None) -> list[str]:
+    if diff is None:
+        return []
+    rows = [(s["key"], s["this"], s["reference"]) for s in diff["settings"]]
+    return [f"## What `{cfg.name}` changes against `{diff['reference']}` (`{diff['config']}`)", "",
+            "Every setting the tools run with (world, segmenter, painting and detector configs after the "
+            "preset's overrides) that differs:", "", preset_diff.markdown(rows, cfg.name, diff["reference"]), ""]
+
+
 def render_markdown(cfg: ExperimentConfig, report: dict) -> str:
     t3 = report["table3"]
     prov = report["provenance"]
@@ -159,11 +215,13 @@ def render_markdown(cfg: ExperimentConfig, report: dict) -> str:
     if t3["delta_lwsis_minus_raw"] is not None:
         lines += [f"LWSIS painting changes mAP by {t3['delta_lwsis_minus_raw']['mAP']:+.1f} and improves "
                   f"{positive_classes(t3)} of 10 classes.", ""]
+    lines += _seed_noise_lines(report.get("seed_noise"))
     if t3["seg2d"] is not None:
         from seg2d.ablation import markdown_table
         lines += ["## Weak segmenters (COCO mask AP on the validation masks, %)", "", markdown_table(t3["seg2d"]), ""]
     elif t3.get("seg2d_not_evaluated"):
         lines += ["## Weak segmenters", "", f"Mask AP not measured: {t3['seg2d_not_evaluated']}.", ""]
+    lines += _differences_lines(cfg, report.get("preset_differences"))
     lines += ["## Figures", ""] + [f"![{k}]({v})" for k, v in report["figures"].items()] + [""]
     lines += ["## Provenance", "", "| stage | wall time (s) | attempts | commit at start |", "|---|---|---|---|"]
     lines += [f"| {name} | {s['wall_s']:.0f} | {s['attempts']} | {_short_commit(s.get('git'), s.get('git_at_finish'))} |"

@@ -4,7 +4,12 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import pytest
+# Before torch loads: OpenMP threads that wait passively instead of spinning. make test runs two workers on
+# two cores, so a test with 2 intra-op threads shares its cores; spinning threads then starve each other
+# (a 2-thread seg2d training ran 2x slower beside one busy core). Results do not depend on it.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import pytest  # noqa: E402
 
 # The real nuScenes keyframe ships with the repository (tests/data/nuscenes_sample, CC BY-NC-SA 4.0; see its
 # README), so a clone anywhere finds it and nothing outside the repository is read.

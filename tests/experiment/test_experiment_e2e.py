@@ -22,7 +22,10 @@ from experiment.run import run_experiment
 REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "configs" / "experiment" / "tiny.yaml"
 # Two detector epochs so that a kill can land between the first checkpoint and the end.
-OVERRIDES = ["det3d.overrides=[train.epochs=2, train.batch_size=1]", "det3d.eval_train=true"]
+OVERRIDES = ["det3d.overrides=[train.epochs=2, train.batch_size=1]", "det3d.eval_train=true",
+             # what the demo's report adds: its differences from the benchmark preset, and the published
+             # seed noise (not published for this preset: the report says so)
+             "report.compare_to=configs/experiment/benchmark.yaml", "report.seed_std=docs/results/no_such_preset.json"]
 
 pytestmark = pytest.mark.slow
 
@@ -71,6 +74,10 @@ def test_report_structure_and_every_number_computed(tiny_run):
     assert disk["world"] + disk["per_seed"]["0"] + disk["shared_by_seeds"] <= disk["total"]
     assert "Disk: world" in md and "seed 0" in md
     assert not re.search(r"\b(TODO|TBD|nan|NaN|None|inf)\b", md)
+    assert "## What `tiny` changes against `benchmark`" in md and "| `world.train_scenes` | 1 | 12 |" in md
+    assert {"key": "recipe.seeds", "this": [0], "reference": [0, 1]} in report["preset_differences"]["settings"]
+    assert report["seed_noise"] == {"source": "docs/results/no_such_preset.json", "missing": "not published yet"}
+    assert "is not published yet" in md
     for rel in report["figures"].values():
         png = tiny_run / rel
         assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
@@ -115,9 +122,12 @@ def test_rerun_skips_every_stage(tiny_run):
 def test_killed_during_detector_training_resumes_to_the_same_report(tiny_run, tmp_path):
     out = tmp_path / "tiny"
     out.mkdir()
-    # The stages before det3d are reused (their DONE records match this configuration).
-    for part in ("world", "stages", "seg2d", "painted"):
+    # Every stage but the raw detector is reused (their DONE records match this configuration), so the
+    # kill lands in the one stage that runs again; its GT database is rebuilt too.
+    for part in ("world", "stages", "seg2d", "painted", "det3d"):
         shutil.copytree(tiny_run / part, out / part, symlinks=True)
+    shutil.rmtree(out / "det3d" / "raw_s0")
+    shutil.rmtree(out / "det3d" / "gt_database" / "raw")
     cmd = [sys.executable, str(REPO / "scripts" / "run_experiment.py"), "--config", str(CONFIG), "--out", str(out),
            *[a for o in OVERRIDES for a in ("--set", o)]]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
@@ -129,7 +139,8 @@ def test_killed_during_detector_training_resumes_to_the_same_report(tiny_run, tm
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not (out / "report.json").exists() and not (out / "det3d" / "raw_s0" / "DONE.json").exists()
-    run_experiment(load_experiment(CONFIG, OVERRIDES), out, log=lambda m: None)
+    records = run_experiment(load_experiment(CONFIG, OVERRIDES), out, log=lambda m: None)
+    assert [n for n, r in records.items() if not r["skipped"]] == ["det3d raw seed 0"]
     started = json.loads((out / "det3d" / "raw_s0" / "STARTED.json").read_text())
     assert started["attempts"] == 2
     a = json.loads((tiny_run / "report.json").read_text())["table3"]

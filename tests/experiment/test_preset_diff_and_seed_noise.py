@@ -1,0 +1,84 @@
+"""What the demo's report adds to a one-seed run: every setting it changes against the benchmark preset
+(experiment.preset_diff), and its gain set against the preset's published seed noise (experiment.seed_noise)."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from experiment.config import load_experiment
+from experiment.preset_diff import differences, flatten, markdown
+from experiment.run import summary_line
+from experiment.seed_noise import published_noise, quote
+from experiment.seed_noise import markdown as noise_markdown
+from scenes.errors import DataError
+
+BENCH = "configs/experiment/benchmark.yaml"
+
+
+def test_flatten_keeps_lists_as_values():
+    assert flatten({"a": {"b": 1, "c": [1, 2]}, "d": None}) == {"a.b": 1, "a.c": [1, 2], "d": None}
+
+
+def test_an_override_shows_as_the_setting_it_changes_not_as_a_string():
+    bench = load_experiment(BENCH)
+    assert differences(bench, bench) == []
+    changed = load_experiment(BENCH, ["seg2d.overrides=[train.iterations=777]", "det3d.overrides=[train.epochs=3]"])
+    diffs = {k: (a, b) for k, a, b in differences(changed, bench)}
+    assert diffs["seg2d.lwsis.train.iterations"] == (777, 3000) and diffs["seg2d.boxinst.train.iterations"] == (777, 3000)
+    assert diffs["det3d.raw.train.epochs"] == (3, 8) and diffs["det3d.painted.train.epochs"] == (3, 8)
+    assert not any(k.startswith("recipe.seg2d.overrides") for k in diffs), "the override string itself is not a setting"
+    assert len(diffs) == 4
+
+
+def test_the_quick_preset_lists_its_world_schedules_and_the_variant_it_skips():
+    quick, bench = load_experiment("configs/experiment/quick.yaml"), load_experiment(BENCH)
+    diffs = differences(quick, bench)
+    keys = {k for k, _, _ in diffs}
+    assert {"world.train_scenes", "world.camera.width", "seg2d.lwsis.train.iterations", "det3d.raw.train.epochs",
+            "recipe.seeds", "recipe.rows"} <= keys
+    assert "recipe.paint.seg_min_score" not in keys, "the demo paints with the benchmark's threshold"
+    table = markdown(diffs, "quick", "benchmark")
+    assert "| `seg2d.boxinst` | not run | run |" in table, "a variant on one side only is one line"
+    assert table.count("seg2d.boxinst") == 1
+    assert "runs exactly the settings" in markdown([], "a", "b")
+
+
+def _published(path, raw, lwsis, seeds=(0, 1, 2)):
+    rows = {"raw": {"seeds": list(seeds), "mAP": raw, "commits": ["abc"] * len(seeds)},
+            "lwsis": {"seeds": list(seeds), "mAP": lwsis, "commits": ["abc"] * len(seeds)}}
+    gains = {"lwsis": {"seeds": list(seeds), "mAP": [b - a for a, b in zip(raw, lwsis)]}}
+    path.write_text(json.dumps({"table": "benchmark", "unit": "percent", "commit": "def",
+                                "worlds": {"world_seed_0": {"rows": rows, "gains_vs_raw": gains}}}))
+    return path
+
+
+def test_the_noise_is_the_largest_seed_std_and_the_quote_compares_the_gain(tmp_path):
+    p = _published(tmp_path / "quick.json", raw=[30.0, 32.0, 34.0], lwsis=[35.0, 35.5, 36.0])
+    n = published_noise(p, 0)
+    assert n["raw"]["std"] == pytest.approx(2.0) and n["lwsis"]["std"] == pytest.approx(0.5)
+    assert n["gain"]["mean"] == pytest.approx(3.5) and n["gain"]["std"] == pytest.approx(1.5)
+    assert n["noise"] == pytest.approx(2.0) and n["run_commits"] == ["abc"] and n["seeds"] == [0, 1, 2]
+    assert quote(n, 4.0)["stands_out"] and quote(n, 4.0)["ratio"] == pytest.approx(2.0)
+    low = quote(n, 3.9)
+    assert not low["stands_out"] and "does NOT stand out" in noise_markdown(low)
+    assert "seeds 0, 1, 2" in noise_markdown(low) and "`abc`" in noise_markdown(low)
+
+
+def test_a_noise_file_without_the_world_or_with_one_seed_is_refused(tmp_path):
+    p = _published(tmp_path / "one.json", raw=[30.0], lwsis=[33.0], seeds=(0,))
+    with pytest.raises(DataError, match="at least 2 paired seeds"):
+        published_noise(p, 0)
+    with pytest.raises(DataError, match="world_seed_5"):
+        published_noise(p, 5)
+
+
+def test_the_summary_line_names_the_report_both_maps_and_the_mask_ap(tmp_path):
+    col = lambda v: {"mAP": {"mean": v}}  # noqa: E731
+    report = {"table3": {"rows": {"raw": {"title": "CenterPoint (raw)", "columns": col(28.64)},
+                                  "lwsis": {"title": "Painted with LWSIS", "columns": col(33.06)}},
+                         "seg2d": {"rows": [{"variant": "lwsis", "AP": {"mean": 9.87}}]}}}
+    line = summary_line(report, tmp_path)
+    assert line == f"report: {tmp_path / 'report.md'}  mAP raw 28.6 -> Painted with LWSIS 33.1; lwsis mask AP 9.9"
+    report["table3"]["rows"].pop("lwsis")
+    assert summary_line(report, tmp_path).endswith("mAP raw 28.6")
