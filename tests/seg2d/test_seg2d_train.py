@@ -118,15 +118,15 @@ def test_two_process_ddp_equals_one_process_on_the_same_global_batch(seg2d_tiny_
 
 
 def test_two_same_seed_trainings_with_two_threads_are_bit_identical(seg2d_tiny_world, seg2d_label_cache, tmp_path):
-    """10 iterations with 2 intra-op threads, twice: identical checkpoints and logs. Before seg2d.layers.gather_rows,
+    """30 iterations with 2 intra-op threads, twice: identical checkpoints and logs. Before seg2d.layers.gather_rows,
     the backward of mask_feats[im_inds] (an index_put with repeated indices) made runs drift apart by iteration 5."""
-    cfg = tiny_train_config("lwsis", ("train.iterations=10", "train.checkpoint_interval=10", "train.log_interval=1"))
+    cfg = tiny_train_config("lwsis", ("train.iterations=30", "train.checkpoint_interval=30", "train.log_interval=1"))
     src = DataSource(seg2d_tiny_world, VERSION, "synthetic_train")
     torch.set_num_threads(2)  # the seg2d conftest restores the single thread afterwards
     runs = [train(cfg, src, tmp_path / f"run{r}", cache_dir=seg2d_label_cache, progress=False) for r in range(2)]
     a, b = _state(runs[0]), _state(runs[1])
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
-    assert _log(tmp_path / "run0") == _log(tmp_path / "run1") and len(_log(tmp_path / "run0")) == 10
+    assert _log(tmp_path / "run0") == _log(tmp_path / "run1") and len(_log(tmp_path / "run0")) == 30
 
 
 def _as_pre_schema_checkpoint(path: Path) -> None:
