@@ -16,6 +16,7 @@ from experiment.report import collect, positive_classes, table3_markdown
 from experiment.results_json import benchmark_row, world_entry
 from experiment.stages import run_stage
 from scenes.config import to_dict
+from scenes.errors import DataError
 from scenes.fileio import atomic_write_bytes, atomic_write_json, read_json
 
 STAGE_KINDS = ("data", "seg2d", "paint", "det3d", "report")
@@ -101,8 +102,11 @@ def seed_noise_quote(cfg: ExperimentConfig, collected: dict) -> dict | None:
     path = repo_path(r.seed_std)
     if not path.is_file():
         return {"source": r.seed_std, "missing": "not published yet"}
-    gain = collected["delta_lwsis_minus_raw"]["mAP"]
-    return seed_noise.quote(seed_noise.published_noise(path, cfg.data.world_seed), gain)
+    try:   # e.g. a run on another world seed than the one measured
+        noise = seed_noise.published_noise(path, cfg.data.world_seed)
+    except DataError as e:
+        return {"source": r.seed_std, "missing": f"not usable here: {e}"}
+    return seed_noise.quote(noise, collected["delta_lwsis_minus_raw"]["mAP"])
 
 
 def preset_differences(cfg: ExperimentConfig) -> dict | None:
@@ -184,7 +188,7 @@ def _seed_noise_lines(q: dict | None) -> list[str]:
     if q is None:
         return []
     if "missing" in q:
-        return [f"Seed noise: `{q['source']}` is not published yet, so this one-seed gain cannot be set against "
+        return [f"Seed noise: `{q['source']}` is {q['missing']}, so this one-seed gain cannot be set against "
                 "the preset's seed std.", ""]
     return [seed_noise.markdown(q), ""]
 

@@ -82,3 +82,18 @@ def test_the_summary_line_names_the_report_both_maps_and_the_mask_ap(tmp_path):
     assert line == f"report: {tmp_path / 'report.md'}  mAP raw 28.6 -> Painted with LWSIS 33.1; lwsis mask AP 9.9"
     report["table3"]["rows"].pop("lwsis")
     assert summary_line(report, tmp_path).endswith("mAP raw 28.6")
+
+
+def test_the_report_quotes_the_noise_of_its_own_world_seed_only(tmp_path):
+    from experiment.run import seed_noise_quote
+    p = _published(tmp_path / "quick.json", raw=[30.0, 32.0, 34.0], lwsis=[35.0, 35.5, 36.0])
+    collected = {"delta_lwsis_minus_raw": {"mAP": 5.0}}
+    cfg = load_experiment("configs/experiment/quick.yaml", [f"report.seed_std={p}"])
+    q = seed_noise_quote(cfg, collected)
+    assert q["stands_out"] and q["ratio"] == pytest.approx(2.5)
+    other = seed_noise_quote(load_experiment("configs/experiment/quick.yaml", [f"report.seed_std={p}",
+                                                                             "data.world_seed=3"]), collected)
+    assert other["missing"].startswith("not usable here") and "world_seed_3" in other["missing"]
+    gone = seed_noise_quote(load_experiment("configs/experiment/quick.yaml",
+                                            [f"report.seed_std={tmp_path / 'none.json'}"]), collected)
+    assert gone["missing"] == "not published yet"
