@@ -120,6 +120,9 @@ class ExperimentConfig:
     det3d: Det3DStageConfig = field(default_factory=Det3DStageConfig)
     report: ReportConfig = field(default_factory=ReportConfig)
     device: str = "cpu"
+    # Cores' worth of stages that may run side by side (experiment.schedule): 1 runs them one after
+    # another; with more, each process takes one thread unless its stage says otherwise.
+    jobs: int = 1
     notes: str = ""
 
     def __post_init__(self):
@@ -127,6 +130,7 @@ class ExperimentConfig:
         for r in self.rows:
             require(r in ROWS, "rows", f"unknown row {r!r}; known: {list(ROWS)}")
         require("raw" in self.rows, "rows", "the raw baseline row is what every delta is measured against")
+        require(self.jobs >= 1, "jobs", "must be >= 1")
         for r in self.rows:
             seg = SEG_ROWS.get(r)
             require(seg is None or seg in self.seg2d.variants, "rows",

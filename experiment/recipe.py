@@ -103,20 +103,32 @@ class Recipe:
     def _data_args(self) -> list[str]:
         return ["--data", self.dataroot, "--version", self.cfg.data.version]
 
+    @property
+    def side_by_side(self) -> bool:
+        """Stages may run beside each other (``jobs`` > 1, experiment.schedule)."""
+        return self.cfg.jobs > 1
+
+    def _run(self, cmd: list, log_path: Path, stage: str, threads: int = 1) -> None:
+        """One command of a stage. Beside other stages each process gets ``threads`` OpenMP threads (an
+        intra-op thread that shares its core stalls its whole team) and its output goes to the log only."""
+        env = {"OMP_NUM_THREADS": str(threads)} if self.side_by_side else None
+        run_command(cmd, log_path, stage, env=env, echo=not self.side_by_side)
+
     def data_stage(self) -> Stage:
         d = self.cfg.data
         folder = self.layout.out / "stages" / "data"
 
         def run(f: Path, resume: bool) -> None:
             if d.world:
-                run_command([PY, SCRIPTS / "make_synthetic.py", "--config", repo_path(d.world), "--seed", str(d.world_seed),
-                             "--out", self.dataroot, "--workers", str(d.world_workers)], f / "log.txt", "data")
+                self._run([PY, SCRIPTS / "make_synthetic.py", "--config", repo_path(d.world), "--seed", str(d.world_seed),
+                           "--out", self.dataroot, "--workers", str(d.world_workers)], f / "log.txt", "data")
             need_masks = ["--need-masks"] if "oracle" in self.cfg.rows else []
-            run_command([PY, "-m", "experiment.check_data", *self._data_args(), "--splits", d.train_split, d.val_split,
-                         "--out", f / "data.json", *need_masks], f / "log.txt", "data")
+            self._run([PY, "-m", "experiment.check_data", *self._data_args(), "--splits", d.train_split, d.val_split,
+                       "--out", f / "data.json", *need_masks], f / "log.txt", "data")
         key = {"data": self.data_key, "splits": [d.train_split, d.val_split]}
         self._keys["data"] = key
-        return Stage("data", folder, key, run, {"summary": str(folder / "data.json")})
+        return Stage("data", folder, key, run, {"summary": str(folder / "data.json")},
+                     cores=d.world_workers if d.world else 1)
 
     def seg2d_stage(self, variant: str, seed: int) -> Stage:
         s, d = self.cfg.seg2d, self.cfg.data
@@ -124,25 +136,27 @@ class Recipe:
         config = repo_path(f"{s.config_dir}/{variant}.yaml")
         sets = [a for o in s.overrides for a in ("--set", o)]
         threads = ["--threads", str(s.threads)] if s.threads else []
+        cores = s.threads or 1
 
         def run(f: Path, resume: bool) -> None:
             train = f / "train"
             again = ["--resume"] if (train / "checkpoint_last.pt").is_file() else []
-            run_command([PY, SCRIPTS / "train_seg2d.py", "--config", config, *self._data_args(), "--split", d.train_split,
-                         "--out", train, "--seed", str(seed), "--device", self.cfg.device, *threads, *sets, *again],
-                        f / "log.txt", f"seg2d {variant} seed {seed}")
+            self._run([PY, SCRIPTS / "train_seg2d.py", "--config", config, *self._data_args(), "--split", d.train_split,
+                       "--out", train, "--seed", str(seed), "--device", self.cfg.device, *threads, *sets, *again],
+                      f / "log.txt", f"seg2d {variant} seed {seed}", cores)
             if not masks_path(self.dataroot, d.version).is_file():
                 # Real nuScenes ships no 2D masks: mask AP cannot be measured, and the report says so.
                 atomic_write_json(f / "eval" / "skipped.json", {"reason": f"no {masks_path(self.dataroot, d.version)}"})
                 return
-            run_command([PY, SCRIPTS / "eval_seg2d.py", "--ckpt", train / "model_final.pt", *self._data_args(),
-                         "--split", d.val_split, "--out", f / "eval", "--every", str(s.eval_every),
-                         "--device", self.cfg.device, *threads], f / "log.txt", f"seg2d eval {variant} seed {seed}")
+            self._run([PY, SCRIPTS / "eval_seg2d.py", "--ckpt", train / "model_final.pt", *self._data_args(),
+                       "--split", d.val_split, "--out", f / "eval", "--every", str(s.eval_every),
+                       "--device", self.cfg.device, *threads], f / "log.txt", f"seg2d eval {variant} seed {seed}", cores)
         key = {"data": self._keys["data"], "variant": variant, **seg2d_key(_yaml(str(config)), s.overrides),
                "seed": seed, "train_split": d.train_split}
         self._keys[f"seg2d/{variant}/{seed}"] = key
         return Stage(f"seg2d {variant} seed {seed}", folder, key, run,
-                     {"checkpoint": str(folder / "train" / "model_final.pt"), "metrics": str(folder / "eval" / "metrics.json")})
+                     {"checkpoint": str(folder / "train" / "model_final.pt"), "metrics": str(folder / "eval" / "metrics.json")},
+                     needs=("data",), cores=cores)
 
     def paint_stage(self, row: str, seed: int) -> Stage:
         p, d = self.cfg.paint, self.cfg.data
@@ -166,14 +180,15 @@ class Recipe:
 
         def run(f: Path, resume: bool) -> None:
             for split in (d.train_split, d.val_split):
-                run_command([PY, SCRIPTS / "paint_dataset.py", *self._data_args(), "--split", split, *src_args,
-                             "--out", f / split, "--nsweeps", str(p.nsweeps), "--workers", str(p.workers),
-                             "--config", repo_path(p.config), *[a for o in sets for a in ("--set", o)],
-                             "--device", self.cfg.device], f / "log.txt", f"paint {source} {split}")
+                self._run([PY, SCRIPTS / "paint_dataset.py", *self._data_args(), "--split", split, *src_args,
+                           "--out", f / split, "--nsweeps", str(p.nsweeps), "--workers", str(p.workers),
+                           "--config", repo_path(p.config), *[a for o in sets for a in ("--set", o)],
+                           "--device", self.cfg.device], f / "log.txt", f"paint {source} {split}")
         key = {"data": self._keys["data"], "source": src_key, "config": _yaml(p.config), "overrides": sets,
                "nsweeps": p.nsweeps}
         self._keys[f"paint/{source}"] = key
-        return Stage(f"paint {source}", folder, key, run, {"store": str(folder)})
+        needs = ("data",) if seg is None else ("data", f"seg2d {seg} seed {seed}")
+        return Stage(f"paint {source}", folder, key, run, {"store": str(folder)}, needs=needs, cores=max(1, p.workers))
 
     def det3d_stage(self, row: str, seed: int) -> Stage:
         c, d = self.cfg.det3d, self.cfg.data
@@ -183,20 +198,27 @@ class Recipe:
         source = "raw" if row == "raw" else paint_source(row, seed)
         gt_db = self.layout.gt_database(source)  # shared by the seeds of a row
         sets = [a for o in (*c.overrides, f"train.seed={seed}") for a in ("--set", o)]
-        threads = ["--threads", str(c.threads)] if c.threads else []
+        # beside other stages a process takes one thread unless told otherwise (train_det3d.py would count
+        # the machine's cores as its own)
+        per_process = c.threads or 1
+        threads = ["--threads", str(c.threads)] if c.threads else (["--threads", "1"] if self.side_by_side else [])
         also = ["--eval-also", d.train_split] if c.eval_train else []
 
         def run(f: Path, resume: bool) -> None:
             again = ["--resume"] if (f / "checkpoint.pt").is_file() else []
-            run_command([*det3d_launcher(c.processes), SCRIPTS / "train_det3d.py", "--config", repo_path(config),
-                         *self._data_args(),
-                         "--train-split", d.train_split, "--val-split", d.val_split, *painted, "--out", f,
-                         "--gt-db", gt_db, "--device", self.cfg.device, *threads, *also, *sets, *again],
-                        f / "log.txt", f"det3d {row} seed {seed}")
+            self._run([*det3d_launcher(c.processes), SCRIPTS / "train_det3d.py", "--config", repo_path(config),
+                       *self._data_args(),
+                       "--train-split", d.train_split, "--val-split", d.val_split, *painted, "--out", f,
+                       "--gt-db", gt_db, "--device", self.cfg.device, *threads, *also, *sets, *again],
+                      f / "log.txt", f"det3d {row} seed {seed}", per_process)
         key = {"data": self._keys["data"], "row": row, "config": _yaml(config), "overrides": list(c.overrides),
                "seed": seed, "painted": self._keys.get(f"paint/{source}"),
                **({"processes": c.processes} if c.processes > 1 else {}),   # 1: the keys of earlier runs
                **({"eval_train": True} if c.eval_train else {})}
+        needs = ("data",) if row == "raw" else ("data", f"paint {source}")
+        if source in ("raw", "oracle") and seed != self.cfg.seeds[0]:
+            needs += (f"det3d {row} seed {self.cfg.seeds[0]}",)     # the seeds share its GT database: built once
         return Stage(f"det3d {row} seed {seed}", folder, key, run,
                      {"metrics": str(folder / f"metrics_{d.val_split}.json"),
-                      "results": str(folder / f"results_{d.val_split}.json")})
+                      "results": str(folder / f"results_{d.val_split}.json")},
+                     needs=needs, cores=c.processes * per_process)

@@ -14,6 +14,7 @@ from scenes.provenance import git_commit
 from experiment.recipe import Layout, Recipe, paint_source
 from experiment.report import collect, positive_classes, table3_markdown
 from experiment.results_json import benchmark_row, world_entry
+from experiment.schedule import run_stages
 from experiment.stages import run_stage
 from scenes.config import to_dict
 from scenes.errors import DataError
@@ -32,13 +33,9 @@ def run_experiment(cfg: ExperimentConfig, out: str | Path, until: str = "report"
     atomic_write_json(out / "experiment_config.json", to_dict(cfg), indent=2)
     recipe = Recipe(cfg, out)
     last = STAGE_KINDS.index(until)
-    records = {}
     t0 = time.perf_counter()
-    for stage in recipe.stages():
-        kind = stage.name.split()[0]
-        if STAGE_KINDS.index(kind) > last:
-            break
-        records[stage.name] = run_stage(stage, log)
+    stages = [s for s in recipe.stages() if STAGE_KINDS.index(s.name.split()[0]) <= last]
+    records = run_stages(stages, cfg.jobs, lambda stage: run_stage(stage, log))
     if until == "report":
         report = write_report(cfg, out, records, time.perf_counter() - t0)
         log(summary_line(report, out))

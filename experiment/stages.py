@@ -33,13 +33,16 @@ class StageFailed(RuntimeError):
 
 @dataclass
 class Stage:
-    """``run(folder, resume)`` produces the stage's outputs in ``folder``."""
+    """``run(folder, resume)`` produces the stage's outputs in ``folder``; ``needs`` names the stages whose
+    outputs it reads, ``cores`` how many cores its processes keep busy (experiment.schedule)."""
 
     name: str
     folder: Path
     key: Any
     run: Callable[[Path, bool], None]
     outputs: dict[str, str] = field(default_factory=dict)
+    needs: tuple[str, ...] = ()
+    cores: int = 1
 
     @property
     def key_hash(self) -> str:
@@ -76,7 +79,7 @@ def run_stage(stage: Stage, log: Callable[[str], None] = print) -> dict:
     attempts = (read_json(started, "stage record").get("attempts", 0) if resume and started.is_file() else 0) + 1
     atomic_write_json(started, {"key_hash": stage.key_hash, "key": stage.key, "attempts": attempts, "started": now_iso()},
                       indent=2)
-    log(f"[{'resume' if resume else 'run'}] {stage.name}")
+    log(f"[{'resume' if resume else 'run'}] {stage.name} (log: {stage.folder / 'log.txt'})")
     # The commit the stage runs at, read before it starts: its processes load the code as it is now, and a
     # report assembled later (or resumed across commits) can differ. A commit made meanwhile is noted too.
     git = git_commit().as_dict()
@@ -92,8 +95,9 @@ def run_stage(stage: Stage, log: Callable[[str], None] = print) -> dict:
     return {**rec, "skipped": False}
 
 
-def run_command(cmd: Sequence[str], log_path: Path, stage: str, env: dict | None = None) -> None:
-    """Run a tool, teeing its output to ``log_path`` and the terminal; raise StageFailed on failure."""
+def run_command(cmd: Sequence[str], log_path: Path, stage: str, env: dict | None = None, echo: bool = True) -> None:
+    """Run a tool, teeing its output to ``log_path`` and (``echo``) the terminal; raise StageFailed on failure.
+    Stages running side by side do not echo: their progress bars would interleave."""
     log_path.parent.mkdir(parents=True, exist_ok=True)
     full_env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})}
     with open(log_path, "ab") as log:
@@ -104,8 +108,9 @@ def run_command(cmd: Sequence[str], log_path: Path, stage: str, env: dict | None
         for chunk in iter(lambda: proc.stdout.read1(4096), b""):
             log.write(chunk)
             log.flush()
-            sys.stdout.buffer.write(chunk)
-            sys.stdout.flush()
+            if echo:
+                sys.stdout.buffer.write(chunk)
+                sys.stdout.flush()
         rc = proc.wait()
     if rc != 0:
         raise StageFailed(f"stage {stage} failed (exit {rc}); see {log_path}")

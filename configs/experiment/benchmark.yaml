@@ -27,11 +27,15 @@ det3d:
   raw: configs/det3d/synthetic_raw.yaml
   painted: configs/det3d/synthetic_painted.yaml
   overrides: []
-  # 2 DDP processes of 1 thread: 1.51x the 1-process step on 2 cores (spconv's CPU convs are
-  # single-threaded; docs/BENCHMARKS.md "Two cores for one training"). Same training up to float rounding.
-  processes: 2
+  # 1 process of 1 thread per detector, two detectors side by side (jobs below): 2 runs per 2 cores,
+  # against 1.51x for one run in 2 DDP processes (spconv's CPU convs are single-threaded; docs/BENCHMARKS.md
+  # "Two cores for one training"). The rows of docs/results/benchmark.json were trained this way.
+  processes: 1
   # the training split's mAP beside val's, so underfitting shows (benchmark.json train_mAP): ~5 min per run
   eval_train: true
+# Two stages at a time, one core each, as soon as what they read is done (experiment.schedule): BoxInst
+# beside LWSIS, the raw detector beside a segmenter or another detector.
+jobs: 2
 notes: >
   The measurement. Every row has the same detector config and seed except for the painted channels;
   the segmenters never read ground-truth masks (the oracle row does, by definition); the validation

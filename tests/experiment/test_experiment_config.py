@@ -80,7 +80,7 @@ def test_eval_train_adds_the_training_split_evaluation_to_the_detector_runs_only
     assert all(off[n].key_hash != on[n].key_hash for n in det3d)
     assert all(off[n].key_hash == on[n].key_hash for n in off if n not in det3d)
     seen = []
-    monkeypatch.setattr(recipe_mod, "run_command", lambda cmd, log, stage: seen.append([str(c) for c in cmd]))
+    monkeypatch.setattr(recipe_mod, "run_command", lambda cmd, log, stage, **kw: seen.append([str(c) for c in cmd]))
     for s in (off[det3d[0]], on[det3d[0]]):
         s.run(tmp_path / "f", False)
     assert "--eval-also" not in seen[0]

@@ -23,6 +23,7 @@ REPO = Path(__file__).resolve().parents[2]
 CONFIG = REPO / "configs" / "experiment" / "tiny.yaml"
 # Two detector epochs so that a kill can land between the first checkpoint and the end.
 OVERRIDES = ["det3d.overrides=[train.epochs=2, train.batch_size=1]", "det3d.eval_train=true",
+             "jobs=2",   # stages side by side (experiment.schedule), each process on one thread
              # what the demo's report adds: its differences from the benchmark preset, and the published
              # seed noise (not published for this preset: the report says so)
              "report.compare_to=configs/experiment/benchmark.yaml", "report.seed_std=docs/results/no_such_preset.json"]
