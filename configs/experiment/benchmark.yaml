@@ -27,9 +27,11 @@ det3d:
   raw: configs/det3d/synthetic_raw.yaml
   painted: configs/det3d/synthetic_painted.yaml
   overrides: []
-  # 1 process of 1 thread per detector, two detectors side by side (jobs below): 2 runs per 2 cores,
-  # against 1.51x for one run in 2 DDP processes (spconv's CPU convs are single-threaded; docs/BENCHMARKS.md
-  # "Two cores for one training"). The rows of docs/results/benchmark.json were trained this way.
+  # 1 process of 1 thread per detector, two detectors side by side (jobs below). On the no-AMX VM one run
+  # steps at 3.10 s idle and 3.4-3.8 s beside another 1-thread run, so two side by side move ~1.7x one
+  # run's samples, against 1.51x for one run in 2 DDP processes (docs/BENCHMARKS.md "Two cores for one
+  # training"; spconv's CPU convs are single-threaded). The rows of docs/results/benchmark.json were
+  # trained this way, 1 process each (the oracle seed 0: 2).
   processes: 1
   # the training split's mAP beside val's, so underfitting shows (benchmark.json train_mAP): ~5 min per run
   eval_train: true
