@@ -201,7 +201,7 @@ class Recipe:
         # beside other stages a process takes one thread unless told otherwise (train_det3d.py would count
         # the machine's cores as its own)
         per_process = c.threads or 1
-        threads = ["--threads", str(c.threads)] if c.threads else (["--threads", "1"] if self.side_by_side else [])
+        threads = ["--threads", str(per_process)] if c.threads or self.side_by_side else []
         also = ["--eval-also", d.train_split] if c.eval_train else []
 
         def run(f: Path, resume: bool) -> None:

@@ -37,11 +37,13 @@ def run_stages(stages: Sequence[Stage], jobs: int, run_one: Callable[[Stage], di
     with ThreadPoolExecutor(max_workers=jobs) as pool:
         while running or (pending and failure is None):
             busy = sum(min(s.cores, jobs) for s in running.values())
-            for stage in [s for s in pending if _ready(s, done)] if failure is None else []:
-                if busy + min(stage.cores, jobs) <= jobs:
+            ready = [s for s in pending if _ready(s, done)] if failure is None else []
+            for stage in ready:
+                width = min(stage.cores, jobs)
+                if busy + width <= jobs:
                     pending.remove(stage)
                     running[pool.submit(run_one, stage)] = stage
-                    busy += min(stage.cores, jobs)
+                    busy += width
             if not running:   # nothing can start: a need that never finishes (a cycle)
                 raise ValueError(f"stages {[s.name for s in pending]} wait on each other")
             finished, _ = wait(running, return_when=FIRST_COMPLETED)
