@@ -71,8 +71,13 @@ class PaintStageConfig:
     seg_min_score: float = 0.0              # paint only segmenter instances scoring >= this (0: all)
     seg_map_size: str = "model"             # segmenter score maps at its input resolution, or "image"
     oracle_stride: int = 1
+    # segmenter inference precision (fp32, bf16, auto; None: each checkpoint's compute.precision). bf16
+    # inference pays where bf16 training does not (docs/BENCHMARKS.md, "bf16 inference for painting")
+    seg_precision: Optional[str] = None
 
     def __post_init__(self):
+        require(self.seg_precision in (None, "fp32", "bf16", "auto"), "seg_precision",
+                f"must be fp32, bf16 or auto, got {self.seg_precision!r}")
         require(self.nsweeps >= 1, "nsweeps", "must be >= 1")
         require(0 <= self.seg_min_score < 1, "seg_min_score", "must lie in [0, 1)")
         require(self.seg_map_size in ("model", "image"), "seg_map_size", "must be model or image")

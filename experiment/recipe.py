@@ -176,6 +176,9 @@ class Recipe:
             if p.seg_min_score > 0:  # only then in the key, so stores painted before the option stay valid
                 src_args += ["--seg-min-score", str(p.seg_min_score)]
                 src_key["min_score"] = p.seg_min_score
+            if p.seg_precision is not None:  # likewise; "auto" keys as "auto": the store records what it ran
+                src_args += ["--seg-precision", p.seg_precision]
+                src_key["precision"] = p.seg_precision
         sets = list(p.overrides) + (["occlusion.enabled=true"] if row == "lwsis_occlusion" else [])
 
         def run(f: Path, resume: bool) -> None:

@@ -124,6 +124,7 @@ def main(argv=None) -> int:
     db = build_database(((t, p, training_boxes(b)) for t, p, b, _ in raw[:len(reader)]), cfg.augment.db_min_points,
                         instance_map(reader)) if cfg.augment.gt_sampling else None
     ds = DetectionDataset(reader, cfg, train=True, painted=painted, gt_db=db, seed=0)
+    ds[(n, 0)]  # compiles the numba kernels (GT paste, augmentation, voxelizer): seconds, once per process
     t0 = time.perf_counter()
     examples = [ds[(i // len(reader), i % len(reader))] for i in range(n)]
     data_ms = 1000 * (time.perf_counter() - t0) / n

@@ -77,6 +77,8 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=12)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--min-score", type=float, default=0.3)
+    ap.add_argument("--precision", choices=("fp32", "bf16", "auto"), default=None,
+                    help="also time ours at --min-score in this inference precision (--end-to-end: paint with it)")
     ap.add_argument("--end-to-end", action="store_true", help="time painting.job.run_job, sequential vs pipelined")
     ap.add_argument("--repeats", type=int, default=2, help="--end-to-end: runs of each path, alternating")
     ap.add_argument("--work", default=None, help="--end-to-end: folder for the stores (default: a temporary one)")
@@ -102,6 +104,9 @@ def main(argv=None) -> int:
     ours = {"ours_image_all": SegmenterPaintSource(args.ckpt, map_size="image"),
             "ours_model_all": SegmenterPaintSource(args.ckpt),
             "ours_model_min_score": SegmenterPaintSource(args.ckpt, min_score=args.min_score)}
+    if args.precision:  # the painting default at another inference precision, against the fp32 one as well
+        ours[f"ours_model_min_score_{args.precision}"] = SegmenterPaintSource(args.ckpt, min_score=args.min_score,
+                                                                              precision=args.precision)
     paint_cfg = load_paint_config()
     nc = ours["ours_model_all"].seg.num_classes
 
@@ -113,6 +118,7 @@ def main(argv=None) -> int:
     paths = {"reference": reference, **{k: v.score_maps for k, v in ours.items()}}
     times = {k: [] for k in paths}
     same = {k: [0, 0] for k in ours}  # [points with the reference's top channel, seen points]
+    same_fp32 = [0, 0]                 # the --precision path's points with the fp32 min-score path's top channel
     diff = 0.0
     load_before = os.getloadavg()
     for i, pick in enumerate(picks):
@@ -128,6 +134,11 @@ def main(argv=None) -> int:
                 continue
             same[name][0] += int((scores.argmax(1) == ref_top)[seen].sum())
             same[name][1] += int(seen.sum())
+            if name == "ours_model_min_score":
+                fp32_top = scores.argmax(1)
+            elif name.startswith("ours_model_min_score_"):
+                same_fp32[0] += int((scores.argmax(1) == fp32_top)[seen].sum())
+                same_fp32[1] += int(seen.sum())
             if name == "ours_image_all":
                 diff = max(diff, max(float(np.abs(ref_maps[c] - maps[c]).max()) for c in maps))
     med = {k: float(np.median(v)) for k, v in times.items()}
@@ -136,7 +147,10 @@ def main(argv=None) -> int:
         "s_per_sample": med, "samples_per_s": {k: 1.0 / v for k, v in med.items()},
         "speedup_vs_reference": {k: med["reference"] / v for k, v in med.items() if k != "reference"},
         "max_abs_score_diff_ours_image_all_vs_reference": diff,
-        "top_channel_agreement_with_reference": {k: a / max(b, 1) for k, (a, b) in same.items()}, "load_before": load_before, "load_after": os.getloadavg(),
+        "top_channel_agreement_with_reference": {k: a / max(b, 1) for k, (a, b) in same.items()},
+        **({"precision": args.precision, "top_channel_agreement_with_fp32_min_score": same_fp32[0] / max(same_fp32[1], 1)}
+           if args.precision else {}),
+        "load_before": load_before, "load_after": os.getloadavg(),
     }, indent=1))
     return 0
 
@@ -173,7 +187,7 @@ def _end_to_end(args) -> int:
     dataset = spec.open()
     n_total = len(dataset.tokens)
     shard = (0, max(1, round(n_total / args.samples)))
-    src = SegmenterPaintSource(args.ckpt, min_score=args.min_score)
+    src = SegmenterPaintSource(args.ckpt, min_score=args.min_score, precision=args.precision)
     cfg = load_paint_config()
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix="paint_e2e_"))
     if work.exists():
@@ -221,7 +235,7 @@ def _end_to_end(args) -> int:
     med = {k: float(np.median(v)) for k, v in runs.items()}
     print(json.dumps({
         "checkpoint": args.ckpt, "samples": len(mine), "threads": args.threads, "min_score": args.min_score,
-        "samples_per_s_runs": runs, "samples_per_s_median": med, "pipelined_over_sequential": med["pipelined"] / med["sequential"],
+        "precision": src.precision or "checkpoint", "samples_per_s_runs": runs, "samples_per_s_median": med, "pipelined_over_sequential": med["pipelined"] / med["sequential"],
         "stores_identical": len(digests) == 1,
         "cpu_s_per_sample_runs": cpu, "load_1min_after_each_run": loads,
         "sequential_stage_s_per_sample_median": {k: float(np.median(v)) for k, v in stages.items()},

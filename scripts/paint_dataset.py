@@ -88,6 +88,9 @@ def main(argv=None) -> int:
                     help="paint only seg2d instances scoring at least this (default 0: all it detects)")
     ap.add_argument("--seg-map-size", choices=("model", "image"), default="model",
                     help="seg2d score maps at the model's input resolution (default) or the camera's")
+    ap.add_argument("--seg-precision", choices=("fp32", "bf16", "auto"), default=None,
+                    help="seg2d inference precision (default: the checkpoint's compute.precision; auto: bf16 where "
+                         "the CPU has AMX or AVX512-BF16)")
     ap.add_argument("--device", default="cpu", help="seg2d device (cpu or cuda)")
     ap.add_argument("--preview", metavar="PNG", help="write a PNG overlay of one painted sample")
     ap.add_argument("--preview-token", help="sample token to preview (default: the split's first)")
@@ -111,7 +114,7 @@ def main(argv=None) -> int:
             from seg2d.paint_source import SegmenterPaintSource
 
             factory = functools.partial(SegmenterPaintSource, args.seg, args.seg_input_scale, args.device,
-                                        args.seg_min_score, args.seg_map_size)
+                                        args.seg_min_score, args.seg_map_size, args.seg_precision)
         elif args.oracle:
             if spec.version == SAMPLE_JSON:
                 raise DataError(data, "--oracle", "an exported keyframe has no instance masks")

@@ -257,16 +257,23 @@ class SegmenterScoreSource:
     @classmethod
     def from_checkpoint(
         cls, path: str | Path, input_scale: float | None = None, batch_size: int = 2, device: str = "cpu",
-        min_score: float = 0.0, map_size: str = "image",
+        min_score: float = 0.0, map_size: str = "image", precision: str | None = None,
     ) -> "SegmenterScoreSource":
         """``input_scale=None`` runs the model at the scale it was trained at (``input.scale``): the
         receptive fields and FCOS levels were learned at that object size, so full-resolution input shifts
-        every object to a coarser level than it was trained on."""
+        every object to a coarser level than it was trained on. ``precision`` (fp32, bf16 or auto,
+        ``seg2d.precision``) overrides the checkpoint's ``compute.precision`` for inference alone: bf16 pays
+        in inference on CPUs where it does not in training (docs/BENCHMARKS.md)."""
         from .checkpoint import load_segmenter
+        from .precision import resolve_dtype
 
         if input_scale is not None:  # before the (slow) load: a bad scale needs no checkpoint to be named
             check_input_scale(input_scale, "input_scale")
+        if precision is not None:
+            resolve_dtype(precision, device)  # a bad value fails before the load, too
         model, cfg = load_segmenter(path, device)
+        if precision is not None:
+            model.set_compute(resolve_dtype(precision, device), cfg.compute.channels_last)
         return cls(model, cfg.input.scale if input_scale is None else input_scale, batch_size, min_score,
                    map_size)
 

@@ -29,17 +29,21 @@ class SegmenterPaintSource:
         min_score: paint only instances scoring at least this (``SegmenterScoreSource``).
         map_size: "model" (default) hands painting maps at the model's input resolution, "image" at the
             camera's (``SegmenterScoreSource``; painting maps pixels by scale).
+        precision: the network's inference precision, fp32, bf16 or auto (None: the checkpoint's
+            ``compute.precision``; ``SegmenterScoreSource.from_checkpoint``).
     """
 
     def __init__(self, checkpoint: str | Path, input_scale: float | None = None, device: str = "cpu",
-                 min_score: float = 0.0, map_size: str = "model") -> None:
+                 min_score: float = 0.0, map_size: str = "model", precision: str | None = None) -> None:
         from .inference import SegmenterScoreSource
 
         self.checkpoint = Path(checkpoint)
         if not self.checkpoint.is_file():
             raise DataError(self.checkpoint, "--seg", "checkpoint not found")
         self.seg = SegmenterScoreSource.from_checkpoint(self.checkpoint, input_scale=input_scale, device=device,
-                                                        batch_size=6, min_score=min_score, map_size=map_size)
+                                                        batch_size=6, min_score=min_score, map_size=map_size,
+                                                        precision=precision)
+        self.precision = None if precision is None else str(self.seg.model.compute_dtype).removeprefix("torch.")
         self._sha = file_sha256(self.checkpoint)
 
     def describe(self) -> dict[str, Any]:
@@ -48,6 +52,8 @@ class SegmenterPaintSource:
                "input_scale": self.seg.input_scale, "map_size": self.seg.map_size}
         if self.seg.min_score > 0:  # only then, so stores painted before the option keep their hash
             out["min_score"] = self.seg.min_score
+        if self.precision is not None:  # the dtype resolved on this machine ("auto" names what it ran)
+            out["precision"] = self.precision
         return out
 
     def prepare(self, sample: Sample) -> None:

@@ -29,6 +29,7 @@ def test_presets_load(path):
     ("data.val_split=synthetic_train", "data.val_split"),
     ("seeds=[0, 0]", "seeds"),
     ("det3d.processes=0", "det3d.processes"),
+    ("paint.seg_precision=fp16", "paint.seg_precision"),
 ])
 def test_bad_recipes_name_the_key(override, key):
     with pytest.raises(ConfigError) as e:
@@ -86,3 +87,27 @@ def test_eval_train_adds_the_training_split_evaluation_to_the_detector_runs_only
     assert "--eval-also" not in seen[0]
     i = seen[1].index("--eval-also")
     assert seen[1][i + 1] == "synthetic_train"
+
+
+def test_seg_precision_reaches_the_painting_command_and_the_segmenter_stores_keys_only(tmp_path, monkeypatch):
+    """paint.seg_precision: unset, the paint stages' keys are those of earlier runs; set, it changes the
+    segmenter-painted stores' keys and what follows them (their detectors), and reaches paint_dataset.py."""
+    import experiment.recipe as recipe_mod
+
+    def stages(overrides):
+        return {s.name: s for s in Recipe(load_experiment("configs/experiment/tiny.yaml", overrides), tmp_path / "r").stages()}
+    off, on = stages([]), stages(["paint.seg_precision=bf16"])
+    changed = {n for n in off if off[n].key_hash != on[n].key_hash}
+    seg_paint = {n for n in off if n.startswith("paint ") and n != "paint oracle"}
+    assert seg_paint and seg_paint <= changed
+    assert not any(n.startswith(("data", "seg2d")) or n in ("paint oracle",) for n in changed)
+    assert all(n.startswith("det3d") for n in changed - seg_paint)
+    assert not any(n.startswith("det3d raw") or n.startswith("det3d oracle") for n in changed)
+    seen = []
+    monkeypatch.setattr(recipe_mod, "run_command", lambda cmd, log, stage, **kw: seen.append([str(c) for c in cmd]))
+    name = sorted(seg_paint)[0]
+    for s in (off[name], on[name]):
+        s.run(tmp_path / "f", False)
+    assert not any("--seg-precision" in cmd for cmd in seen[:2])
+    cmd = seen[2]
+    assert cmd[cmd.index("--seg-precision") + 1] == "bf16"

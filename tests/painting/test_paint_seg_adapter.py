@@ -109,3 +109,29 @@ def test_seg_store_is_the_same_pipelined_and_sequential(tiny_world_root, tmp_pat
         assert rc == 0 and json.loads(capsys.readouterr().out.strip().splitlines()[-1])["painted"] == 3
         trees.append({str(p.relative_to(out)): p.read_bytes() for p in sorted(out.rglob("*")) if p.is_file()})
     assert trees[0] == trees[1] and len(trees[0]) == 5     # .lock, manifest, 3 samples
+
+
+def test_seg_inference_precision_overrides_the_checkpoint_s(tiny_world_root, tmp_path):
+    """precision=bf16 runs the network under bf16 autocast for inference alone: the store records the dtype it
+    ran, the maps keep painting's contract (float32, sum to 1), and they stay close to the fp32 maps; a bad
+    value is an error before the checkpoint is loaded. Without it nothing changes (the store hashes of
+    earlier runs stay valid)."""
+    pytest.importorskip("torch")
+    import torch
+    from scenes import NuScenesReader
+    from seg2d.paint_source import SegmenterPaintSource
+
+    ckpt = _tiny_checkpoint(tmp_path)
+    sample = NuScenesReader(tiny_world_root, VERSION, VAL_SPLIT, nsweeps=1)[0]
+    fp32, bf16 = SegmenterPaintSource(ckpt), SegmenterPaintSource(ckpt, precision="bf16")
+    assert "precision" not in fp32.describe() and bf16.describe()["precision"] == "bfloat16"
+    assert bf16.seg.model.compute_dtype == torch.bfloat16 and fp32.seg.model.compute_dtype == torch.float32
+    assert SegmenterPaintSource(ckpt, precision="fp32").describe()["precision"] == "float32"
+    a, b = fp32.score_maps(sample), bf16.score_maps(sample)
+    for name in a:
+        assert b[name].dtype == np.float32 and b[name].shape == a[name].shape
+        assert np.allclose(b[name].sum(axis=0), 1.0, atol=1e-5)
+        assert np.abs(a[name] - b[name]).max() < 0.1      # bf16 keeps ~3 significant digits
+        assert not np.array_equal(a[name], b[name])       # it did run in another precision
+    with pytest.raises(ValueError, match="precision"):
+        SegmenterPaintSource(ckpt, precision="fp16")
