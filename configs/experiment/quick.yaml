@@ -1,6 +1,9 @@
 # What `make demo` runs: the quick world (6 scenes, 120 keyframes, 640x360), one seed, the raw baseline and
-# the LWSIS-painted detector. Budget: <= 20 min on 2 cores once .venv exists.
-# Short schedules on 80 training keyframes; otherwise the benchmark's settings (the report lists every
+# the LWSIS-painted detector. Target: <= 20 min on 2 cores once .venv exists; measured 24.5 min on a 2-core
+# Zen 4 VM (2026-12-21, docs/RESULTS.md "The demo"), so not met yet.
+# The schedules split that budget by what each stage costs there (no val was looked at): the segmenter's
+# 1000 iterations (9 min at 2 threads) against the detectors' 10 epochs (9 min each at 1 process, side by
+# side with painting). Short schedules on 80 training keyframes; otherwise the benchmark's settings (the report lists every
 # difference). Its seed noise is measured once with 3 seeds and published in docs/results/quick.json; the
 # demo's report sets its one-seed gain against it. configs/experiment/benchmark.yaml is the measurement
 # (docs/RESULTS.md).
@@ -18,17 +21,22 @@ seg2d:
   variants: [lwsis]
   # the benchmark schedule is 3000 iterations at 320x180 input (800x450 x 0.4); 640x360 x 0.5 is the same
   # input size. Warm-ups keep the schedule's ratios.
-  overrides: [train.iterations=600, input.scale=0.5, train.warmup_iters=20, train.checkpoint_interval=200,
-              boxinst.warmup_iters=60, pla.warmup_iters=60, gcr.warmup_iters=60]
+  overrides: [train.iterations=1000, input.scale=0.5, train.warmup_iters=33, train.checkpoint_interval=250,
+              boxinst.warmup_iters=100, pla.warmup_iters=100, gcr.warmup_iters=100]
+  threads: 2                      # alone on both cores: 0.46 s/step against 0.96 at 1 thread (docs/BENCHMARKS.md)
 paint:
   nsweeps: 10
   seg_min_score: 0.2              # the benchmark's held-out choice (configs/experiment/benchmark.yaml)
+  # bf16 segmenter inference where the CPU has AMX or AVX512-BF16, else fp32: 1.27x faster painting, 99.5%
+  # of painted points with the fp32 top channel (docs/BENCHMARKS.md, "bf16 inference for painting")
+  seg_precision: auto
 det3d:
   raw: configs/det3d/synthetic_raw.yaml
   painted: configs/det3d/synthetic_painted.yaml
-  # 80 training keyframes: twice the benchmark's epochs is still 1/3 of its steps
-  overrides: [train.epochs=16]
-  processes: 2                    # as the benchmark: 1.5x the 1-process step on 2 cores
+  # 80 training keyframes x 10 epochs: 1/5 of the benchmark's steps
+  overrides: [train.epochs=10]
+  processes: 1                    # the raw detector trains beside painting, the painted one after it
+jobs: 2
 report:
   compare_to: configs/experiment/benchmark.yaml
   seed_std: docs/results/quick.json
