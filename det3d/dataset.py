@@ -35,6 +35,10 @@ class PaintedSource(Protocol):
     def channels(self) -> int:  # the manifest's channel count (scenes.layout.PAINTED_DIMS)
         ...
 
+    @property
+    def config_hash(self) -> str:  # what the samples were painted with: a repainted store gets a new one
+        ...
+
     def load(self, sample_token: str) -> np.ndarray:  # float32 [N, channels]
         ...
 

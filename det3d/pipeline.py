@@ -99,6 +99,9 @@ def prepare_gt_database(cfg: DetectorConfig, reader: NuScenesReader, painted: Pa
                    "painted": str(Path(spec.painted).resolve()) if spec.painted else None,
                    "nsweeps": cfg.points.nsweeps, "channels": cfg.points.channels,
                    "min_points": cfg.augment.db_min_points, "format": DB_FORMAT}
+    if painted is not None:
+        # a store repainted in place (the recipe's redo keeps the path) must not reuse the old scores
+        fingerprint["painted_config"] = painted.config_hash
     key = config_hash(fingerprint)
     if dist_info.is_main:
         meta = GTDatabase.read_meta(folder)

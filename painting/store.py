@@ -210,6 +210,11 @@ class PaintedStore:
         self._samples = merged_samples(self.root, self.manifest)
 
     @property
+    def config_hash(self) -> str:
+        """What the samples were painted with (dataset, score source, paint config): the manifest's hash."""
+        return str(self.manifest["config_hash"])
+
+    @property
     def channels(self) -> int:
         """Channels per point, from the manifest's ``channels`` (which must name the scenes.layout fields)."""
         fields = self.manifest.get("channels", [])

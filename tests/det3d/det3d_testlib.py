@@ -68,6 +68,7 @@ class InTestPaintedStore:
     lies in (background outside boxes). Stands in for painting.store.PaintedStore in tests."""
 
     channels = PAINTED_DIMS
+    config_hash = "det3d-test-boxes"
 
     def __init__(self, reader: NuScenesReader):
         self.reader = reader

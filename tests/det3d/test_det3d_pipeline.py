@@ -83,3 +83,48 @@ def test_train_script_on_painted_store(tmp_path):
     assert db.channels == 16 and len(db) > 0
     assert np.allclose(np.asarray(db.points[:, 5:]).sum(axis=1), 1.0)
     assert (np.asarray(db.points[:, 6:]).sum(axis=1) > 0.99).mean() > 0.9       # mostly foreground-painted
+
+
+def test_gt_database_is_rebuilt_when_the_store_at_its_path_is_repainted(tmp_path):
+    """The recipe repaints a store in place when its source changes (the old one moves to .old); the GT
+    database of the painted rows is keyed on the store's config hash, not only its path, so the objects it
+    pastes carry the new scores, and an unchanged store reuses the database."""
+    import yaml
+
+    from det3d.gt_sampling import GTDatabase
+    from det3d.pipeline import open_painted, open_reader, prepare_gt_database
+    from det3d_testlib import SMALL_CFG
+    from painting.store import PaintedStore
+    from trainbase.distributed import DistInfo
+
+    version = "v1.0-fixture"
+    data = write_box_world(tmp_path / "data", version, seed=3, samples_per_scene=3)
+    reader = NuScenesReader(data, version, "fixture_train", nsweeps=1, cameras=())
+    store = write_painted_store(tmp_path / "painted" / "fixture_train", reader, "fixture_train")
+    (tmp_path / "c.yaml").write_text(yaml.safe_dump({**SMALL_CFG, "points": {"channels": 16, "nsweeps": 1},
+                                                     "augment": {"gt_sampling": True, "gt_sample_counts": {"car": 4}}}))
+    cfg = load_detector_config(tmp_path / "c.yaml")
+    spec = DataSpec(str(data), version, "fixture_train", str(tmp_path / "painted"))
+
+    def build():
+        r = open_reader(spec, cfg)
+        db = prepare_gt_database(cfg, r, open_painted(spec, r, cfg), tmp_path / "db", DistInfo(), spec)
+        return GTDatabase.read_meta(tmp_path / "db")["key"], np.asarray(db.points[:, 5:]).copy()
+
+    key0, scores0 = build()
+    assert build()[0] == key0                          # same store: reused
+    # repaint in place: same path, another score source, every point's scores moved to background
+    from painting.store import make_header, write_manifest, write_sample_file
+    header = make_header(reader.dataroot, reader.version, "fixture_train", reader.nsweeps, reader.min_distance, [],
+                         {"kind": "det3d-test-background"}, {}, reader.sample_tokens)
+    old = PaintedStore(store)
+    assert header["config_hash"] != old.config_hash
+    for token in reader.sample_tokens:
+        pts = old.load(token).copy()
+        pts[:, 5], pts[:, 6:] = 1.0, 0.0
+        rec = write_sample_file(store, token, pts, header["config_hash"])
+        header["samples"][token] = {k: rec[k] for k in ("file", "sha256", "num_points", "bytes")}
+    write_manifest(store, header)
+    key1, scores1 = build()
+    assert key1 != key0
+    assert (scores0[:, 1:].sum(axis=1) > 0.99).mean() > 0.9 and np.all(scores1[:, 0] == 1.0)

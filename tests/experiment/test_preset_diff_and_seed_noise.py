@@ -97,3 +97,17 @@ def test_the_report_quotes_the_noise_of_its_own_world_seed_only(tmp_path):
     gone = seed_noise_quote(load_experiment("configs/experiment/quick.yaml",
                                             [f"report.seed_std={tmp_path / 'none.json'}"]), collected)
     assert gone["missing"] == "not published yet"
+
+
+def test_the_published_quick_noise_is_what_the_demo_reads():
+    """docs/results/quick.json, the file the quick preset's report.seed_std names, holds 3 paired seeds of the
+    quick world with the quick preset's rows, and its noise is the largest of the three stds."""
+    from pathlib import Path
+
+    cfg = load_experiment("configs/experiment/quick.yaml")
+    path = Path(__file__).resolve().parents[2] / cfg.report.seed_std
+    n = published_noise(path, cfg.data.world_seed)
+    assert n["seeds"] == [0, 1, 2] and n["run_commits"]
+    assert n["noise"] == max(n["raw"]["std"], n["lwsis"]["std"], n["gain"]["std"]) > 0
+    gains = [b - a for a, b in zip(n["raw"]["values"], n["lwsis"]["values"])]
+    assert gains == pytest.approx(n["gain"]["values"], abs=2e-3)   # the gain is paired by seed
