@@ -1,5 +1,5 @@
 # What `make demo` runs: the quick world (6 scenes, 120 keyframes, 640x360), one seed, the raw baseline and
-# the LWSIS-painted detector. Target: <= 20 min on 2 cores once .venv exists; measured 24.5 min on a 2-core
+# the LWSIS-painted detector. Target: <= 20 min on 2 cores once .venv exists; measured 24.3 min on a 2-core
 # Zen 4 VM (2026-12-21, docs/RESULTS.md "The demo"), so not met yet.
 # The schedules split that budget by what each stage costs there (no val was looked at): the segmenter's
 # 1000 iterations (9 min at 2 threads) against the detectors' 10 epochs (9 min each at 1 process, side by
