@@ -47,6 +47,18 @@ def _run_record(run: Path) -> dict[str, Any]:
     return info
 
 
+_REPO = Path(__file__).resolve().parents[1]
+
+
+def _shown(run: Path) -> str:
+    """A run folder as the published file names it: relative to the repository where it lies inside it
+    (an experiment records absolute paths), so the file holds no path of the machine that made it."""
+    try:
+        return str(run.resolve().relative_to(_REPO)) if run.is_absolute() else str(run)
+    except ValueError:
+        return str(run)
+
+
 def det3d_seed(run: str | Path, val_split: str, train_split: str | None = None) -> dict[str, Any]:
     """One detector run's numbers (percent) and provenance, from its ``run.json`` and metrics files."""
     run = Path(run)
@@ -55,7 +67,7 @@ def det3d_seed(run: str | Path, val_split: str, train_split: str | None = None) 
     out = {"seed": int(info["seed"]), "mAP": _pct(m["mean_ap"]), "NDS": _pct(m["nd_score"]),
            "per_class": {c: _pct(m["mean_dist_aps"][c]) for c in DETECTION_CLASSES},
            "train_mAP": None, "commit": info.get("commit"), "det3d_wall_s": info.get("wall_s"),
-           "input": info.get("input"), "run": str(run)}
+           "input": info.get("input"), "run": _shown(run)}
     train = None if train_split is None else run / f"metrics_{split_label(train_split)}.json"
     if train is not None and train.is_file():
         out["train_mAP"] = _pct(read_json(train, "det3d metrics")["mean_ap"])
@@ -71,7 +83,7 @@ def seg2d_seed(run: str | Path) -> dict[str, Any]:
     wall = t.get("wall_s_this_call") if t.get("resumed_from", 0) == 0 else None
     wall = None if wall is None else round(wall + m.get("eval_wall_s", 0.0), 1)
     return {"seed": int(m["seed"]), "variant": m["variant"], "uses_gt_masks": bool(t.get("uses_gt_masks")),
-            "mask_AP": m["AP"], "commit": m.get("git_commit"), "seg2d_wall_s": wall, "run": str(run)}
+            "mask_AP": m["AP"], "commit": m.get("git_commit"), "seg2d_wall_s": wall, "run": _shown(run)}
 
 
 def seg2d_run_of(det: Mapping[str, Any]) -> Path | None:

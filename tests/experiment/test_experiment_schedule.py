@@ -113,9 +113,9 @@ def test_side_by_side_stages_pin_their_threads_and_keep_their_keys(tmp_path, mon
     calls = []
     monkeypatch.setattr(recipe_mod, "run_command", lambda cmd, log, stage, env=None, echo=True:
                         calls.append((list(map(str, cmd)), env, echo)))
-    serial = load_experiment("configs/experiment/quick.yaml")
+    serial = load_experiment("configs/experiment/quick.yaml", ["jobs=1", "det3d.processes=2"])
     wide = load_experiment("configs/experiment/quick.yaml", ["jobs=2", "det3d.processes=1"])
-    one = load_experiment("configs/experiment/quick.yaml", ["det3d.processes=1"])
+    one = load_experiment("configs/experiment/quick.yaml", ["jobs=1", "det3d.processes=1"])
     stage = {s.name: s for s in Recipe(wide, tmp_path).stages()}["det3d raw seed 0"]
     stage.run(tmp_path, False)
     cmd, env, echo = calls[-1]
