@@ -6,7 +6,7 @@ from pathlib import Path
 from typing import Optional
 
 from scenes.config import ConfigError, load_config, require
-from seg2d.config import check_input_scale
+from seg2d.config import PRECISIONS, check_input_scale
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
@@ -76,7 +76,7 @@ class PaintStageConfig:
     seg_precision: Optional[str] = None
 
     def __post_init__(self):
-        require(self.seg_precision in (None, "fp32", "bf16", "auto"), "seg_precision",
+        require(self.seg_precision is None or self.seg_precision in PRECISIONS, "seg_precision",
                 f"must be fp32, bf16 or auto, got {self.seg_precision!r}")
         require(self.nsweeps >= 1, "nsweeps", "must be >= 1")
         require(0 <= self.seg_min_score < 1, "seg_min_score", "must lie in [0, 1)")

@@ -38,6 +38,8 @@ import time
 
 import numpy as np
 
+from seg2d.config import PRECISIONS
+
 
 def _reference_maps(model, images, input_scale: float, num_classes: int) -> list[np.ndarray]:
     """The unoptimised path: per-instance mask head, grid_sample interpolation (seg2d before the fast paths)."""
@@ -77,7 +79,7 @@ def main(argv=None) -> int:
     ap.add_argument("--samples", type=int, default=12)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--min-score", type=float, default=0.3)
-    ap.add_argument("--precision", choices=("fp32", "bf16", "auto"), default=None,
+    ap.add_argument("--precision", choices=PRECISIONS, default=None,
                     help="also time ours at --min-score in this inference precision (--end-to-end: paint with it)")
     ap.add_argument("--end-to-end", action="store_true", help="time painting.job.run_job, sequential vs pipelined")
     ap.add_argument("--repeats", type=int, default=2, help="--end-to-end: runs of each path, alternating")

@@ -29,6 +29,7 @@ from painting.config import ConfigError, load_paint_config
 from painting.job import SAMPLE_JSON, DatasetSpec, PaintJob, run_job
 from painting.sources import DirectorySource, OracleSource
 from scenes.errors import DataError
+from seg2d.config import PRECISIONS  # torch-free
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_CONFIG = REPO / "configs" / "painting" / "default.yaml"
@@ -88,7 +89,7 @@ def main(argv=None) -> int:
                     help="paint only seg2d instances scoring at least this (default 0: all it detects)")
     ap.add_argument("--seg-map-size", choices=("model", "image"), default="model",
                     help="seg2d score maps at the model's input resolution (default) or the camera's")
-    ap.add_argument("--seg-precision", choices=("fp32", "bf16", "auto"), default=None,
+    ap.add_argument("--seg-precision", choices=PRECISIONS, default=None,
                     help="seg2d inference precision (default: the checkpoint's compute.precision; auto: bf16 where "
                          "the CPU has AMX or AVX512-BF16)")
     ap.add_argument("--device", default="cpu", help="seg2d device (cpu or cuda)")

@@ -298,6 +298,10 @@ class GTConfig:
         _require(self.point_weight >= 0, "point_weight", "must be >= 0")
 
 
+# compute.precision, the experiment's paint.seg_precision and the painting scripts' --seg-precision
+PRECISIONS = ("fp32", "bf16", "auto")
+
+
 @dataclass(frozen=True)
 class ComputeConfig:
     """Numerics of training and inference.
@@ -311,7 +315,7 @@ class ComputeConfig:
     channels_last: bool = False
 
     def __post_init__(self) -> None:
-        _require(self.precision in ("fp32", "bf16", "auto"), "precision",
+        _require(self.precision in PRECISIONS, "precision",
                  f"must be fp32, bf16 or auto, got {self.precision!r}")
 
 

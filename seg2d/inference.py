@@ -269,11 +269,10 @@ class SegmenterScoreSource:
 
         if input_scale is not None:  # before the (slow) load: a bad scale needs no checkpoint to be named
             check_input_scale(input_scale, "input_scale")
-        if precision is not None:
-            resolve_dtype(precision, device)  # a bad value fails before the load, too
+        dtype = None if precision is None else resolve_dtype(precision, device)  # a bad value fails before the load
         model, cfg = load_segmenter(path, device)
-        if precision is not None:
-            model.set_compute(resolve_dtype(precision, device), cfg.compute.channels_last)
+        if dtype is not None:
+            model.set_compute(dtype, cfg.compute.channels_last)
         return cls(model, cfg.input.scale if input_scale is None else input_scale, batch_size, min_score,
                    map_size)
 
