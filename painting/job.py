@@ -36,6 +36,7 @@ from painting.store import (JOURNAL_DIR, MANIFEST, _read_manifest, empty_samples
                             remove_stale_temporaries, store_lock, write_manifest, write_sample_file)
 from painting.views import views_from_sample
 from scenes.errors import DataError
+from scenes.processes import die_with_parent
 from scenes.schema import CAMERAS
 from scenes.structures import Sample
 
@@ -138,6 +139,7 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(job: PaintJob, chash: str, threads: int | None) -> None:
+    die_with_parent()    # a killed job's workers must not paint on beside the run that resumes it
     set_threads(threads)
     _WORKER.update(job=job, chash=chash, dataset=job.dataset.open(), source=job.source_factory())
 

@@ -24,3 +24,21 @@ class CodePlant:
 
     def __reduce__(self):
         return (os.system, (f"touch {self.marker}",))
+
+
+def child_pids(pid: int) -> list[int]:
+    """The live children of ``pid`` (Linux /proc), e.g. a pool's workers."""
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            return [int(c) for c in f.read().split()]
+    except FileNotFoundError:
+        return []
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether ``pid`` runs (Linux /proc); a zombie awaiting its reaper counts as dead."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False

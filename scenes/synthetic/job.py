@@ -21,6 +21,7 @@ from tqdm import tqdm
 from scenes.errors import DataError
 from scenes.fileio import atomic_write_json, read_json
 from scenes.masks import MaskWriter, masks_path
+from scenes.processes import die_with_parent
 from scenes.synthetic import TRAIN_SPLIT, VAL_SPLIT, VERSION
 from scenes.synthetic.config import WorldConfig, world_config_from_dict
 from scenes.synthetic.generator import generate_scene, namespace
@@ -150,6 +151,9 @@ def generate_dataset(cfg: WorldConfig, seed: int, out: str | Path, workers: int 
 
 
 def _init_worker() -> None:
+    # a SIGTERM or SIGKILL of the generator skips the pool's clean-up, and its workers would go on
+    # writing scenes beside the run that resumes it
+    die_with_parent()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 

@@ -21,6 +21,7 @@ from painting.store import PaintedStore, decode_painted, encode_painted
 from scenes.errors import DataError
 from scenes.fixtures import write_fixture_dataset
 from scenes.reader import NuScenesReader
+from tests_common import child_pids, pid_alive
 
 REPO = Path(__file__).resolve().parents[2]
 VERSION = "v1.0-fixture"
@@ -116,6 +117,36 @@ def test_killed_run_resumes_to_identical_bytes(world, tmp_path):
     assert rerun.returncode == 0, rerun.stderr
     assert '"painted": ' in rerun.stdout and '"skipped": 0' not in rerun.stdout
     assert _tree(out) == _tree(ref)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG and /proc are Linux-only")
+def test_pool_workers_die_with_a_sigkilled_job(world, tmp_path):
+    """A SIGKILLed ``--workers 2`` job (a killed recipe's die_with_parent) takes its workers along at once,
+    rather than leaving them to paint on beside the run that resumes it. Each worker sleeps 10 s after
+    its first sample, so a worker without its own parent-death signal would outlive the kill by seconds."""
+    root, scores, _ = world
+    out = tmp_path / "pool"
+    cmd = [sys.executable, str(REPO / "scripts" / "paint_dataset.py"), "--data", str(root), "--version", VERSION,
+           "--scores", str(scores), "--out", str(out), "--quiet", "--workers", "2", "--throttle", "10"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    try:
+        deadline = time.time() + 90
+        while time.time() < deadline and proc.poll() is None and len(list((out / "samples").glob("*.npy"))) < 2:
+            time.sleep(0.02)
+        assert proc.poll() is None, proc.stderr.read().decode()
+        workers = child_pids(proc.pid)
+        assert len(workers) >= 2, workers
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        deadline = time.time() + 3
+        while any(pid_alive(w) for w in workers) and time.time() < deadline:
+            time.sleep(0.05)
+        assert not any(pid_alive(w) for w in workers)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
 
 
 def test_shards_and_workers_give_the_same_store(world, tmp_path):
