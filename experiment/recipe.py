@@ -89,6 +89,9 @@ class Recipe:
         out = [self.data_stage()]
         for seed in cfg.seeds:
             out += [self.seg2d_stage(v, seed) for v in cfg.seg2d.variants]
+        # Mask AP is read by the report alone, so the evaluations come last: the scheduler starts stages in
+        # this order, and they then fill cores the painting and the detectors leave free.
+        evals = [self.seg2d_eval_stage(v, seed) for seed in cfg.seeds for v in cfg.seg2d.variants]
         sources = []
         for seed in cfg.seeds:
             for row in cfg.painted_rows:
@@ -98,7 +101,7 @@ class Recipe:
                     out.append(self.paint_stage(row, seed))
         for seed in cfg.seeds:
             out += [self.det3d_stage(row, seed) for row in cfg.rows]
-        return out
+        return out + evals
 
     def _data_args(self) -> list[str]:
         return ["--data", self.dataroot, "--version", self.cfg.data.version]
@@ -131,6 +134,7 @@ class Recipe:
                      cores=d.world_workers if d.world else 1)
 
     def seg2d_stage(self, variant: str, seed: int) -> Stage:
+        """Training only: painting waits on the checkpoint, not on the evaluation (seg2d_eval_stage)."""
         s, d = self.cfg.seg2d, self.cfg.data
         folder = self.layout.seg2d(variant, seed)
         config = repo_path(f"{s.config_dir}/{variant}.yaml")
@@ -144,19 +148,32 @@ class Recipe:
             self._run([PY, SCRIPTS / "train_seg2d.py", "--config", config, *self._data_args(), "--split", d.train_split,
                        "--out", train, "--seed", str(seed), "--device", self.cfg.device, *threads, *sets, *again],
                       f / "log.txt", f"seg2d {variant} seed {seed}", cores)
-            if not masks_path(self.dataroot, d.version).is_file():
-                # Real nuScenes ships no 2D masks: mask AP cannot be measured, and the report says so.
-                atomic_write_json(f / "eval" / "skipped.json", {"reason": f"no {masks_path(self.dataroot, d.version)}"})
-                return
-            self._run([PY, SCRIPTS / "eval_seg2d.py", "--ckpt", train / "model_final.pt", *self._data_args(),
-                       "--split", d.val_split, "--out", f / "eval", "--every", str(s.eval_every),
-                       "--device", self.cfg.device, *threads], f / "log.txt", f"seg2d eval {variant} seed {seed}", cores)
         key = {"data": self._keys["data"], "variant": variant, **seg2d_key(_yaml(str(config)), s.overrides),
                "seed": seed, "train_split": d.train_split}
         self._keys[f"seg2d/{variant}/{seed}"] = key
         return Stage(f"seg2d {variant} seed {seed}", folder, key, run,
-                     {"checkpoint": str(folder / "train" / "model_final.pt"), "metrics": str(folder / "eval" / "metrics.json")},
-                     needs=("data",), cores=cores)
+                     {"checkpoint": str(folder / "train" / "model_final.pt")}, needs=("data",), cores=cores)
+
+    def seg2d_eval_stage(self, variant: str, seed: int) -> Stage:
+        """COCO mask AP of a trained segmenter on the validation masks, in ``seg2d/<variant>_s<seed>/eval``.
+        Beside other stages it takes one core (one thread); alone, the segmenter's ``threads``."""
+        s, d = self.cfg.seg2d, self.cfg.data
+        folder = self.layout.seg2d(variant, seed) / "eval"
+        threads = 1 if self.side_by_side else s.threads
+
+        def run(f: Path, resume: bool) -> None:
+            if not masks_path(self.dataroot, d.version).is_file():
+                # Real nuScenes ships no 2D masks: mask AP cannot be measured, and the report says so.
+                atomic_write_json(f / "skipped.json", {"reason": f"no {masks_path(self.dataroot, d.version)}"})
+                return
+            ckpt = self.layout.seg2d(variant, seed) / "train" / "model_final.pt"
+            self._run([PY, SCRIPTS / "eval_seg2d.py", "--ckpt", ckpt, *self._data_args(), "--split", d.val_split,
+                       "--out", f, "--every", str(s.eval_every), "--device", self.cfg.device,
+                       *(["--threads", str(threads)] if threads else [])],
+                      f / "log.txt", f"seg2d eval {variant} seed {seed}", threads or 1)
+        key = {"seg2d": self._keys[f"seg2d/{variant}/{seed}"], "split": d.val_split, "every": s.eval_every}
+        return Stage(f"seg2d eval {variant} seed {seed}", folder, key, run, {"metrics": str(folder / "metrics.json")},
+                     needs=(f"seg2d {variant} seed {seed}",), cores=threads or 1)
 
     def paint_stage(self, row: str, seed: int) -> Stage:
         p, d = self.cfg.paint, self.cfg.data

@@ -140,7 +140,9 @@ def benchmark_world(cfg: ExperimentConfig, layout: Layout, records: dict) -> dic
         if row != "raw":
             times["paint"] = [records[f"paint {paint_source(row, s)}"]["wall_s"] for s in cfg.seeds]
         if seg:
-            times["seg2d"] = [records[f"seg2d {seg} seed {s}"]["wall_s"] for s in cfg.seeds]
+            # training and its evaluation: the segmenter's whole cost, as before the two were separate stages
+            times["seg2d"] = [round(records[f"seg2d {seg} seed {s}"]["wall_s"]
+                                    + records[f"seg2d eval {seg} seed {s}"]["wall_s"], 1) for s in cfg.seeds]
         rows[row] = benchmark_row(row, [layout.det3d(row, s) for s in cfg.seeds], d.val_split, d.train_split,
                                   [layout.seg2d(seg, s) for s in cfg.seeds] if seg else None, times)
     note = (f"experiment {cfg.name!r} (scripts/run_experiment.py), world {d.world}; stage times from the "

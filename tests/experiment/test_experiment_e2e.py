@@ -84,7 +84,7 @@ def test_report_structure_and_every_number_computed(tiny_run):
         assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     prov = report["provenance"]
     assert len(prov["git"]["commit"]) == 40 and prov["seeds"] == [0] and prov["machine"]["cpu_count"] >= 1
-    assert set(prov["stages"]) >= {"data", "seg2d lwsis seed 0", "paint oracle", "det3d raw seed 0"}
+    assert set(prov["stages"]) >= {"data", "seg2d lwsis seed 0", "seg2d eval lwsis seed 0", "paint oracle", "det3d raw seed 0"}
     assert all(s["wall_s"] >= 0 for s in prov["stages"].values())
     assert all(len(s["git"]["commit"]) == 40 for s in prov["stages"].values()), "each stage records its commit"
     assert md.count("| `") >= len(prov["stages"]), "the provenance table shows each stage's commit"
@@ -103,6 +103,8 @@ def test_the_benchmark_entry_equals_the_report_and_carries_the_stage_times(tiny_
         assert row["train_mAP"][0] is not None and 0 <= row["train_mAP"][0] <= 100   # det3d.eval_train
     lw = entry["rows"]["lwsis"]
     assert lw["seg2d"]["variant"] == "lwsis" and lw["stage_wall_s"]["paint"] == [stages["paint lwsis_s0"]["wall_s"]]
+    assert lw["stage_wall_s"]["seg2d"] == [pytest.approx(stages["seg2d lwsis seed 0"]["wall_s"]
+                                                         + stages["seg2d eval lwsis seed 0"]["wall_s"], abs=0.1)]
     assert lw["seg2d"]["mask_AP"][0] == pytest.approx(
         next(r for r in t3["seg2d"]["rows"] if r["variant"] == "lwsis")["AP"]["values"][0])
     assert entry["gains_vs_raw"]["lwsis"]["mAP"][0] == pytest.approx(t3["delta_lwsis_minus_raw"]["mAP"], abs=2e-3)

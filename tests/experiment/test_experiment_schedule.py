@@ -98,6 +98,14 @@ def test_the_benchmark_recipe_declares_what_each_stage_reads(tmp_path):
     assert stages["seg2d lwsis seed 1"].needs == ("data",)
     assert stages["paint lwsis_s1"].needs == ("data", "seg2d lwsis seed 1")
     assert stages["paint oracle"].needs == ("data",)
+    # mask AP is the report's alone: painting does not wait for it, and the evaluations start last
+    assert stages["seg2d eval lwsis seed 1"].needs == ("seg2d lwsis seed 1",)
+    assert stages["seg2d eval lwsis seed 1"].cores == 1
+    assert stages["seg2d eval lwsis seed 1"].folder == stages["seg2d lwsis seed 1"].folder / "eval"
+    order = list(stages)
+    evals = [n for n in order if n.startswith("seg2d eval")]
+    assert len(evals) == 4 and order[-4:] == evals
+    assert not any(n.startswith("seg2d eval") for s in stages.values() for n in s.needs if s.name not in evals)
     assert stages["det3d raw seed 0"].needs == ("data",) and stages["det3d raw seed 0"].cores == 1
     ddp = {s.name: s for s in Recipe(load_experiment("configs/experiment/benchmark.yaml", ["det3d.processes=2"]),
                                      tmp_path).stages()}
