@@ -101,7 +101,8 @@ def test_experiment_stage_keys_do_not_depend_on_the_spelling(tmp_path):
     old = load_experiment(preset, [f"seg2d.config_dir={tmp_path}", f"seg2d.overrides=[{', '.join(old_sets)}]"])
 
     def seg2d_keys(cfg) -> dict[str, str]:
-        return {s.name: s.key_hash for s in Recipe(cfg, tmp_path / "run").stages() if s.name.startswith("seg2d")}
+        return {s.name: s.key_hash for s in Recipe(cfg, tmp_path / "run").stages()
+                if s.name.startswith("seg2d") and not s.name.startswith("seg2d eval")}    # the trainings
 
     assert seg2d_keys(new) == seg2d_keys(old) and len(seg2d_keys(new)) == len(new.seg2d.variants)
     # ... while a real change of the scale still changes the key
