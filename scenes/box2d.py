@@ -111,8 +111,18 @@ def boxes_to_image(centers: np.ndarray, sizes_wlh: np.ndarray, yaws: np.ndarray,
     corners = box_corners(centers, sizes_wlh, yaws)                      # [M, 8, 3]
     cam = transform_points(lidar2cam, corners.reshape(-1, 3)).reshape(-1, 8, 3)
     out = np.full((len(cam), 4), np.nan)
-    # Cheap reject: a box entirely behind the camera never shows.
-    for i in np.flatnonzero((cam[:, :, 2] > 0).any(axis=1)):
+    # Cheap rejects, so the per-box hull and clipping run only for boxes that may show: a box entirely
+    # behind the camera, and one wholly in front of it (nothing to clip at any near plane) whose corners
+    # all project beyond one image edge. The margin keeps boxes that touch an edge for the exact test.
+    z = cam[:, :, 2]
+    uvw = cam @ np.asarray(intrinsic, dtype=np.float64).T                 # [M, 8, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        u, v = uvw[:, :, 0] / uvw[:, :, 2], uvw[:, :, 1] / uvw[:, :, 2]
+    eps = 1e-6
+    beyond = ((u < -eps).all(axis=1) | (u > width + eps).all(axis=1)
+              | (v < -eps).all(axis=1) | (v > height + eps).all(axis=1))
+    outside = (z > max(0.0, near_clip or 0.0)).all(axis=1) & beyond
+    for i in np.flatnonzero((z > 0).any(axis=1) & ~outside):
         b = box2d_from_camera_corners(cam[i], intrinsic, width, height, near_clip)
         if b is not None:
             out[i] = b

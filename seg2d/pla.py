@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from .config import PLAConfig
@@ -71,44 +72,61 @@ def refine_points(
     """
     h, w = image_hw
     n = len(depth)
-    keep = np.ones(n, dtype=bool)
     n_rows = max(0, -(-(h - window - 1 - top_skip) // step_v))
     n_cols = max(0, -(-(w - window - 1) // step_u))
     if n < 2 or n_rows == 0 or n_cols == 0:
-        return keep
+        return np.ones(n, dtype=bool)
     pix = pixel_index(uv)
-    px, py = pix[:, 0], pix[:, 1]
-    # Windows containing each point: starts with start <= p < start + window.
-    a_lo = -((-(py - window + 1 - top_skip)) // step_v)
-    b_lo = -((-(px - window + 1)) // step_u)
-    a = a_lo[:, None] + np.arange(-(-window // step_v))[None]  # [N, Ra]
-    b = b_lo[:, None] + np.arange(-(-window // step_u))[None]  # [N, Rb]
-    ok_a = (a >= 0) & (a < n_rows) & (top_skip + a * step_v <= py[:, None])
-    ok_b = (b >= 0) & (b < n_cols) & (b * step_u <= px[:, None])
-    ok = ok_a[:, :, None] & ok_b[:, None, :]  # [N, Ra, Rb]
-    pt = np.broadcast_to(np.arange(n)[:, None, None], ok.shape)[ok]  # [M] point of each (point, window) pair
-    wa = np.broadcast_to(a[:, :, None], ok.shape)[ok]
-    win = wa * n_cols + np.broadcast_to(b[:, None, :], ok.shape)[ok]  # [M] window id
-    n_win = n_rows * n_cols
-    d = depth[pt]
-    count = np.bincount(win, minlength=n_win)
+    return _refine_kernel(np.ascontiguousarray(pix[:, 0]), np.ascontiguousarray(pix[:, 1]),
+                          np.ascontiguousarray(depth, dtype=np.float64), n_rows, n_cols, int(window), int(step_u),
+                          int(step_v), int(top_skip), float(depth_ratio))
+
+
+@numba.njit(cache=True, error_model="numpy")   # numpy's x / 0 (inf or nan), as the window rule was written
+def _refine_kernel(px, py, depth, n_rows, n_cols, window, step_u, step_v, top_skip, depth_ratio):
+    """refine_points over every (point, window) pair in three passes: [N] bool, True for points kept.
+
+    A point lies in the windows whose start row a and column b satisfy start <= p < start + window; per
+    point there are at most ceil(window / step) of each. Pass 1 takes each window's count and nearest
+    depth, pass 2 the row of that nearest point and the near points' column range, pass 3 marks the noise.
+    (A numpy version over the flattened pairs spent most of its time in ``ufunc.at``.)
+    """
+    n, n_win = len(depth), n_rows * n_cols
+    ra, rb = -(-window // step_v), -(-window // step_u)
+    count = np.zeros(n_win, np.int64)
     d_min = np.full(n_win, np.inf)
-    np.minimum.at(d_min, win, d)
-    near = (d - d_min[win]) / d_min[win] < depth_ratio
-    # Row (inside its window) of each window's nearest point; the first one in row-major order.
-    local_row = py[pt] - (top_skip + wa * step_v)
-    is_min = d == d_min[win]
     min_row = np.full(n_win, window)
-    np.minimum.at(min_row, win[is_min], local_row[is_min])
-    active = (count >= 2) & (min_row != window - 1)
     u_lo = np.full(n_win, np.inf)
     u_hi = np.full(n_win, -np.inf)
-    np.minimum.at(u_lo, win[near], px[pt][near])
-    np.maximum.at(u_hi, win[near], px[pt][near])
+    keep = np.ones(n, np.bool_)
     half = window / 2.0
-    u = px[pt]
-    noise = ~near & active[win] & (u >= u_lo[win] - half) & (u <= u_hi[win] + half)
-    keep[pt[noise]] = False
+    for stage in range(3):
+        for i in range(n):
+            a_lo = -((-(py[i] - window + 1 - top_skip)) // step_v)
+            b_lo = -((-(px[i] - window + 1)) // step_u)
+            for a in range(a_lo, a_lo + ra):
+                row0 = top_skip + a * step_v
+                if a < 0 or a >= n_rows or row0 > py[i]:
+                    continue
+                for b in range(b_lo, b_lo + rb):
+                    if b < 0 or b >= n_cols or b * step_u > px[i]:
+                        continue
+                    k = a * n_cols + b
+                    d = depth[i]
+                    if stage == 0:
+                        count[k] += 1
+                        d_min[k] = min(d_min[k], d)
+                        continue
+                    near = (d - d_min[k]) / d_min[k] < depth_ratio
+                    if stage == 1:
+                        if d == d_min[k]:
+                            min_row[k] = min(min_row[k], py[i] - row0)
+                        if near:
+                            u_lo[k] = min(u_lo[k], px[i])
+                            u_hi[k] = max(u_hi[k], px[i])
+                    elif (not near and count[k] >= 2 and min_row[k] != window - 1
+                          and u_lo[k] - half <= px[i] <= u_hi[k] + half):
+                        keep[i] = False
     return keep
 
 

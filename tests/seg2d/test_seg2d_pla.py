@@ -85,6 +85,8 @@ def _reference_refine(uv, depth, hw, window, step_u, step_v, top, ratio):
             if (py[inside][d == dmin] - i).min() == window - 1:
                 continue
             near = (d - dmin) / dmin < ratio
+            if not near.any():       # a ratio <= 0: no near point, so no column range to be noise in
+                continue
             lo = px[inside][near].min() - window / 2
             hi = px[inside][near].max() + window / 2
             far = inside[~near]
@@ -93,7 +95,7 @@ def _reference_refine(uv, depth, hw, window, step_u, step_v, top, ratio):
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_vectorised_refinement_equals_the_window_loop(seed):
+def test_refinement_kernel_equals_the_window_loop(seed):
     rng = np.random.default_rng(seed)
     n = 600
     uv = rng.uniform(-0.4, [160, 120], (n, 2))
@@ -103,6 +105,21 @@ def test_vectorised_refinement_equals_the_window_loop(seed):
     ref = _reference_refine(uv, depth, *args)
     assert 0 < (~got).sum() < n
     assert np.array_equal(got, ref)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_refinement_kernel_equals_the_window_loop_on_ties_and_other_windows(seed):
+    """float32 depths from a few values (so windows tie on their nearest point), windows and steps that do
+    not divide each other, and a depth ratio that makes no point near."""
+    rng = np.random.default_rng(100 + seed)
+    h, w = [(180, 320), (90, 160), (45, 80)][seed % 3]
+    n = int(rng.integers(50, 1500))
+    uv = rng.uniform(-0.6, [w + 0.4, h + 0.4], (n, 2))
+    depth = rng.choice([1.5, 5.0, 9.0, 30.0], n).astype(np.float32)
+    window, step_u, step_v = int(rng.integers(3, 31)), int(rng.integers(1, 12)), int(rng.integers(1, 8))
+    top, ratio = int(rng.integers(0, h // 3)), [0.25, 1.0, 0.0][seed % 3]
+    args = ((h, w), window, step_u, step_v, top, ratio)
+    assert np.array_equal(refine_points(uv, depth, *args), _reference_refine(uv, depth, *args))
 
 
 def test_scaled_window_follows_the_image_height():
