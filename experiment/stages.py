@@ -8,6 +8,8 @@ training from its last checkpoint, painting and world generation sample by sampl
 """
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 import shutil
@@ -16,7 +18,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 from experiment.provenance import now_iso
 from scenes.processes import die_with_parent
@@ -58,8 +60,35 @@ def stage_done(stage: Stage) -> dict | None:
     return None
 
 
+@contextlib.contextmanager
+def stage_lock(stage: Stage, log: Callable[[str], None] = print) -> Iterator[None]:
+    """Hold ``.<folder name>.lock`` beside the stage folder while the stage is checked and run.
+
+    Two recipes on one run folder (a second terminal, a second preset's rows) would otherwise both resume
+    a stage in progress and write the same checkpoints. The second waits for the first, then finds the
+    stage done. The kernel drops the lock when its process dies, so a killed run leaves none behind.
+    """
+    stage.folder.parent.mkdir(parents=True, exist_ok=True)
+    with open(stage.folder.parent / f".{stage.folder.name}.lock", "a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            log(f"[wait] {stage.name}: another process is running it")
+            fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
 def run_stage(stage: Stage, log: Callable[[str], None] = print) -> dict:
-    """Run (or skip, or resume) one stage; returns its DONE record."""
+    """Run (or skip, or resume) one stage, alone among the processes sharing its folder (stage_lock);
+    returns its DONE record."""
+    with stage_lock(stage, log):
+        return _run_stage(stage, log)
+
+
+def _run_stage(stage: Stage, log: Callable[[str], None]) -> dict:
     rec = stage_done(stage)
     if rec is not None:
         log(f"[skip] {stage.name}: done ({rec['wall_s']:.0f} s at {rec['finished']})")

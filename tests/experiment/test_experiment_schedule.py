@@ -21,8 +21,8 @@ def _stage(name, needs=(), cores=1):
 class Clock:
     """run_one for fake stages: sleeps, and records each stage's start and end and the cores in use."""
 
-    def __init__(self, seconds=0.05, fail=()):
-        self.seconds, self.fail = seconds, set(fail)
+    def __init__(self, seconds=0.05, fail=(), durations=None):
+        self.seconds, self.fail, self.durations = seconds, set(fail), durations or {}
         self.spans, self.busy, self.peak = {}, 0, 0
         self.lock = threading.Lock()
 
@@ -31,7 +31,7 @@ class Clock:
             self.busy += stage.cores
             self.peak = max(self.peak, self.busy)
         start = time.perf_counter()
-        time.sleep(self.seconds)
+        time.sleep(self.durations.get(stage.name, self.seconds))
         with self.lock:
             self.busy -= stage.cores
             self.spans[stage.name] = (start, time.perf_counter())
@@ -77,7 +77,9 @@ def test_one_job_is_the_sequential_recipe():
 
 def test_a_failure_stops_new_starts_lets_running_stages_finish_and_is_raised():
     stages = [_stage("bad"), _stage("slow"), _stage("after bad", ["bad"]), _stage("later")]
-    clock = Clock(fail={"bad"})
+    # "slow" outlasts "bad" by far, so the failure is seen before a core frees for "later" even on a
+    # loaded machine (with equal durations "slow" could finish first and "later" start legitimately)
+    clock = Clock(fail={"bad"}, durations={"bad": 0.02, "slow": 0.5})
     with pytest.raises(RuntimeError, match="bad failed"):
         run_stages(stages, 2, clock)
     assert "slow" in clock.spans, "the stage running beside the failure finished"

@@ -52,3 +52,37 @@ def test_folder_bytes_counts_files_once_and_not_through_links(tmp_path):
     (tmp_path / "a" / "link").symlink_to(tmp_path / "elsewhere", target_is_directory=True)
     assert folder_bytes(tmp_path / "a") == 30   # the linked folder is not walked
     assert folder_bytes(tmp_path / "missing") == 0
+
+
+HOLDER = """
+import sys, time
+from pathlib import Path
+from experiment.stages import Stage, run_stage
+
+def run(folder, resume):
+    print("running", flush=True)
+    time.sleep(2.0)
+    (folder / "out.txt").write_text("first")
+
+run_stage(Stage("toy", Path(sys.argv[1]), {"a": 1}, run), log=lambda _: None)
+"""
+
+
+def test_a_second_process_waits_for_a_stage_in_progress_then_skips_it(tmp_path):
+    """Two recipes on one run folder: the second does not resume the stage the first is running."""
+    import os
+    import subprocess
+    import sys
+    folder = tmp_path / "toy"
+    first = subprocess.Popen([sys.executable, "-c", HOLDER, str(folder)], stdout=subprocess.PIPE, text=True,
+                             env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert first.stdout.readline().strip() == "running"
+    logs, calls = [], []
+    rec = run_stage(Stage("toy", folder, {"a": 1}, lambda f, resume: calls.append(resume)), log=logs.append)
+    assert first.wait() == 0
+    assert logs[0] == "[wait] toy: another process is running it" and logs[1].startswith("[skip] toy")
+    assert rec["skipped"] and calls == [] and (folder / "out.txt").read_text() == "first"
+    # the lock went with its holder: a later run takes it at once
+    again = []
+    run_stage(Stage("toy", folder, {"a": 1}, lambda f, resume: None), log=again.append)
+    assert again[0].startswith("[skip] toy")
