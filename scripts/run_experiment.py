@@ -7,7 +7,8 @@ r"""The whole experiment: world -> weak segmenters -> painted clouds -> detector
     scripts/run_experiment.py ... --until data      # stop after a stage kind: data, seg2d, paint, det3d
 
 Each stage is skipped when its outputs exist for the same configuration and resumed when it was cut
-short, so rerunning after a kill continues where it stopped. With ``jobs`` > 1 (the benchmark preset: 2)
+short, so rerunning after a kill continues where it stopped. Two runs on one OUT share its finished
+stages, and one waits while the other runs a stage they both need (a lock per stage). With ``jobs`` > 1 (the benchmark preset: 2)
 independent stages run side by side, one thread per process, each logging to its folder's ``log.txt``
 instead of the terminal (experiment.schedule). Writes OUT/report.md, OUT/report.json and OUT/figures/.
 """
