@@ -189,6 +189,18 @@ def world_entry(world: str, world_seed: int, rows: Mapping[str, dict], note: str
             "gains_vs_raw": gains_vs_raw(ordered)}
 
 
+def shown_runs(entry: Mapping[str, Any]) -> dict[str, Any]:
+    """``entry`` with its run folders named relative to this repository where they lie inside it. A recipe
+    run from another checkout (a worktree) wrote them relative to that one, so absolute here."""
+    rows = {}
+    for name, row in entry["rows"].items():
+        row = {**row, "det3d_runs": [_shown(Path(r)) for r in row.get("det3d_runs", [])]}
+        if row.get("seg2d"):
+            row["seg2d"] = {**row["seg2d"], "runs": [_shown(Path(r)) for r in row["seg2d"].get("runs", [])]}
+        rows[name] = row
+    return {**entry, "rows": rows}
+
+
 def merge_world(doc: Mapping[str, Any] | None, entry: Mapping[str, Any], commit: str) -> dict[str, Any]:
     """``doc`` with ``entry`` under its ``world_seed_<n>`` key; rows ``entry`` names replace the old ones,
     other rows and worlds stay."""

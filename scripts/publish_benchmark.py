@@ -24,7 +24,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiment.results_json import benchmark_row, merge_world, world_collected, world_key, world_markdown
+from experiment.results_json import (benchmark_row, merge_world, shown_runs, world_collected, world_key,
+                                     world_markdown)
 from scenes.errors import DataError
 from scenes.fileio import atomic_write_json, read_json
 from scenes.provenance import git_commit
@@ -70,7 +71,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     try:
         if args.experiment:
-            entry = read_json(Path(args.experiment) / "benchmark_world.json", "experiment's benchmark entry")
+            entry = shown_runs(read_json(Path(args.experiment) / "benchmark_world.json", "experiment's benchmark entry"))
         else:
             entry = entry_from_runs(args)
         out = Path(args.out)

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import yaml
 
-from experiment.results_json import benchmark_row, merge_world, world_entry, world_markdown
+from experiment.results_json import benchmark_row, merge_world, shown_runs, world_entry, world_markdown
 from scenes.classes import DETECTION_CLASSES
 from scenes.errors import DataError
-from tests_common import load_script
+from tests_common import REPO, load_script
 
 
 def _det_run(folder, seed, m_ap, source=None, train_map=None, record=True):
@@ -152,3 +152,17 @@ def test_publish_script_writes_the_layout_from_run_folders(tmp_path, capsys):
     w = json.loads(out.read_text())["worlds"]["world_seed_2"]
     assert w["rows"]["lwsis"]["seeds"] == [0, 1] and w["rows"]["raw"]["seeds"] == [0] and w["note"] == "by hand"
     assert script.main(["--world-seed", "5", "--row", "lwsis", str(lw), "--out", str(out)]) == 2
+
+
+def test_runs_recorded_by_another_checkout_are_named_relative_to_this_one(tmp_path):
+    """A recipe run from a worktree records /abs/path/to/this/repo/runs/...: published, it reads runs/..."""
+    entry = {"world": "benchmark", "world_seed": 1, "rows": {
+        "raw": {"det3d_runs": [str(REPO / "runs" / "w1" / "det3d" / "raw_s0")]},
+        "lwsis": {"det3d_runs": [str(REPO / "runs" / "w1" / "det3d" / "lwsis_s0")],
+                  "seg2d": {"variant": "lwsis", "runs": [str(REPO / "runs" / "w1" / "seg2d" / "lwsis_s0")]}},
+        "oracle": {"det3d_runs": [str(tmp_path / "elsewhere" / "oracle_s0")]}}}
+    out = shown_runs(entry)
+    assert out["rows"]["raw"]["det3d_runs"] == ["runs/w1/det3d/raw_s0"]
+    assert out["rows"]["lwsis"]["seg2d"]["runs"] == ["runs/w1/seg2d/lwsis_s0"]
+    assert out["rows"]["oracle"]["det3d_runs"] == [str(tmp_path / "elsewhere" / "oracle_s0")]   # outside: kept
+    assert entry["rows"]["raw"]["det3d_runs"][0].startswith(str(REPO)), "the input is not changed"
