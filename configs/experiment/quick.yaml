@@ -1,6 +1,7 @@
 # What `make demo` runs: the quick world (6 scenes, 120 keyframes, 640x360), one seed, the raw baseline and
-# the LWSIS-painted detector. Target: <= 20 min on 2 cores once .venv exists; measured 24.3 min on a 2-core
-# Zen 4 VM (2026-12-21, docs/RESULTS.md "The demo"), so not met yet.
+# the LWSIS-painted detector. Target: <= 20 min on 2 cores once .venv exists; measured 24.3 min (2026-12-21)
+# and 11.1 min (2026-12-22, same numbers) on the same 2-core Zen 4 VM, whose speed varied ~2x between the
+# two runs (docs/RESULTS.md "The demo").
 # The schedules split that budget by what each stage costs there (no val was looked at): the segmenter's
 # 1000 iterations (9 min at 2 threads) against the detectors' 10 epochs (9 min each at 1 process, side by
 # side with painting). Short schedules on 80 training keyframes; otherwise the benchmark's settings (the report lists every
