@@ -9,7 +9,6 @@ training from its last checkpoint, painting and world generation sample by sampl
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import os
 import shutil
@@ -18,13 +17,13 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterator, Sequence
+from typing import Any, Callable, Sequence
 
 from experiment.provenance import now_iso
 from scenes.processes import die_with_parent
 from scenes.provenance import git_commit
 from scenes.config import config_hash
-from scenes.fileio import atomic_write_json, read_json
+from scenes.fileio import atomic_write_json, file_lock, read_json
 
 DONE, STARTED = "DONE.json", "STARTED.json"
 
@@ -60,8 +59,7 @@ def stage_done(stage: Stage) -> dict | None:
     return None
 
 
-@contextlib.contextmanager
-def stage_lock(stage: Stage, log: Callable[[str], None] = print) -> Iterator[None]:
+def stage_lock(stage: Stage, log: Callable[[str], None] = print) -> contextlib.AbstractContextManager[None]:
     """Hold ``.<folder name>.lock`` beside the stage folder while the stage is checked and run.
 
     Two recipes on one run folder (a second terminal, a second preset's rows) would otherwise both resume
@@ -69,16 +67,8 @@ def stage_lock(stage: Stage, log: Callable[[str], None] = print) -> Iterator[Non
     stage done. The kernel drops the lock when its process dies, so a killed run leaves none behind.
     """
     stage.folder.parent.mkdir(parents=True, exist_ok=True)
-    with open(stage.folder.parent / f".{stage.folder.name}.lock", "a") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            log(f"[wait] {stage.name}: another process is running it")
-            fcntl.flock(f, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f, fcntl.LOCK_UN)
+    return file_lock(stage.folder.parent / f".{stage.folder.name}.lock",
+                     on_wait=lambda: log(f"[wait] {stage.name}: another process is running it"))
 
 
 def run_stage(stage: Stage, log: Callable[[str], None] = print) -> dict:

@@ -21,7 +21,6 @@ which the next run of the same shard removes.
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import hashlib
 import io
 import json
@@ -34,7 +33,7 @@ import numpy as np
 from painting.config import config_hash
 from scenes.layout import NUM_SCORE_CHANNELS, PAINTED_DIMS, PAINTED_FIELDS, SCORES_START
 from scenes.errors import DataError, UnknownTokenError
-from scenes.fileio import atomic_write_bytes, read_json
+from scenes.fileio import atomic_write_bytes, file_lock, read_json
 
 STORE_FORMAT = "lidarpaint-painted"
 STORE_VERSION = 1
@@ -163,16 +162,10 @@ def merged_samples(root: Path, manifest: Mapping[str, Any]) -> dict[str, dict[st
     return out
 
 
-@contextlib.contextmanager
-def store_lock(root: Path) -> Iterator[None]:
+def store_lock(root: Path) -> contextlib.AbstractContextManager[None]:
     """Exclusive advisory lock on the store (serialises manifest updates of concurrent shards)."""
     root.mkdir(parents=True, exist_ok=True)
-    with open(root / LOCK_FILE, "a") as f:
-        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+    return file_lock(root / LOCK_FILE)
 
 
 def empty_samples(samples: Mapping[str, Mapping[str, Any]]) -> list[str]:
