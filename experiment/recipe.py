@@ -48,6 +48,10 @@ class Layout:
     def seg2d(self, variant: str, seed: int) -> Path:
         return self.out / "seg2d" / f"{variant}_s{seed}"
 
+    def seg2d_checkpoint(self, variant: str, seed: int) -> Path:
+        """The trained segmenter that evaluation and painting read."""
+        return self.seg2d(variant, seed) / "train" / "model_final.pt"
+
     def painted(self, source: str) -> Path:
         return self.out / "painted" / source
 
@@ -152,7 +156,7 @@ class Recipe:
                "seed": seed, "train_split": d.train_split}
         self._keys[f"seg2d/{variant}/{seed}"] = key
         return Stage(f"seg2d {variant} seed {seed}", folder, key, run,
-                     {"checkpoint": str(folder / "train" / "model_final.pt")}, needs=("data",), cores=cores)
+                     {"checkpoint": str(self.layout.seg2d_checkpoint(variant, seed))}, needs=("data",), cores=cores)
 
     def seg2d_eval_stage(self, variant: str, seed: int) -> Stage:
         """COCO mask AP of a trained segmenter on the validation masks, in ``seg2d/<variant>_s<seed>/eval``.
@@ -166,8 +170,7 @@ class Recipe:
                 # Real nuScenes ships no 2D masks: mask AP cannot be measured, and the report says so.
                 atomic_write_json(f / "skipped.json", {"reason": f"no {masks_path(self.dataroot, d.version)}"})
                 return
-            ckpt = self.layout.seg2d(variant, seed) / "train" / "model_final.pt"
-            self._run([PY, SCRIPTS / "eval_seg2d.py", "--ckpt", ckpt, *self._data_args(), "--split", d.val_split,
+            self._run([PY, SCRIPTS / "eval_seg2d.py", "--ckpt", self.layout.seg2d_checkpoint(variant, seed), *self._data_args(), "--split", d.val_split,
                        "--out", f, "--every", str(s.eval_every), "--device", self.cfg.device,
                        *(["--threads", str(threads)] if threads else [])],
                       f / "log.txt", f"seg2d eval {variant} seed {seed}", threads or 1)
@@ -183,7 +186,7 @@ class Recipe:
         if seg is None:
             src_args, src_key = ["--oracle", "--oracle-stride", str(p.oracle_stride)], {"oracle": p.oracle_stride}
         else:
-            ckpt = self.layout.seg2d(seg, seed) / "train" / "model_final.pt"
+            ckpt = self.layout.seg2d_checkpoint(seg, seed)
             src_args = ["--seg", str(ckpt)]
             if p.seg_input_scale is not None:
                 src_args += ["--seg-input-scale", str(p.seg_input_scale)]
