@@ -33,13 +33,17 @@ def _metrics(run: Path, split: str) -> dict:
 
 
 def _train_wall_s(run: Path) -> float:
-    """Sum of the epochs' wall seconds in log.jsonl (a resumed run logs each epoch once)."""
-    walls = {}
+    """Training wall seconds from log.jsonl: each process logs ``wall_s`` since its own start at every
+    epoch end, so a resumed run is the sum of each process's last value (a drop marks a new process)."""
+    total, last = 0.0, 0.0
     for line in (run / "log.jsonl").read_text().splitlines():
         rec = json.loads(line)
-        if rec.get("event") == "epoch_end":
-            walls[rec["epoch"]] = rec["wall_s"]
-    return float(sum(walls.values()))
+        if rec.get("event") != "epoch_end":
+            continue
+        if rec["wall_s"] < last:
+            total += last
+        last = rec["wall_s"]
+    return total + last
 
 
 def curve_point(run: Path, holdout: str, fit: str) -> dict:

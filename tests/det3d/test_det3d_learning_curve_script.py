@@ -1,4 +1,5 @@
-"""scripts/det3d_learning_curve.py: one point per schedule, sorted by length, in percent, from each run's files."""
+"""scripts/det3d_learning_curve.py: one point per schedule, sorted by length, in percent, from each run's files;
+a resumed run's training time adds up its processes."""
 from __future__ import annotations
 
 import json
@@ -27,8 +28,8 @@ def _fake_run(root, epochs: int, holdout_ap: float, fit_ap: float, epoch_walls: 
     return run
 
 
-def test_points_sorted_in_percent_with_resumed_epochs_counted_once(tmp_path):
-    long = _fake_run(tmp_path, 8, 0.5125, 0.70, [(0, 10.0), (1, 12.0), (1, 12.0)])   # epoch 1 logged twice (resume)
+def test_points_sorted_in_percent_and_a_resumed_runs_time_summed(tmp_path):
+    long = _fake_run(tmp_path, 8, 0.5125, 0.70, [(0, 10.0), (1, 22.0), (2, 12.0)])   # resumed after epoch 1
     short = _fake_run(tmp_path, 4, 0.48, 0.55, [(0, 5.0)])
     assert curve.main(["--holdout", HOLDOUT, "--fit", FIT, "--runs", str(long), str(short),
                        "--out", str(tmp_path / "out")]) == 0
@@ -37,7 +38,7 @@ def test_points_sorted_in_percent_with_resumed_epochs_counted_once(tmp_path):
     p8 = doc["points"][1]
     assert p8["holdout_mAP"] == pytest.approx(51.25) and p8["fit_mAP"] == pytest.approx(70.0)
     assert p8["holdout_NDS"] == pytest.approx(25.625) and p8["holdout_per_class"] == {"car": 51.25, "bus": 0.0}
-    assert p8["train_wall_s"] == pytest.approx(22.0)
+    assert p8["train_wall_s"] == pytest.approx(34.0)
     assert (tmp_path / "out" / "curve.png").stat().st_size > 0
 
 
