@@ -166,3 +166,29 @@ def test_runs_recorded_by_another_checkout_are_named_relative_to_this_one(tmp_pa
     assert out["rows"]["lwsis"]["seg2d"]["runs"] == ["runs/w1/seg2d/lwsis_s0"]
     assert out["rows"]["oracle"]["det3d_runs"] == [str(tmp_path / "elsewhere" / "oracle_s0")]   # outside: kept
     assert entry["rows"]["raw"]["det3d_runs"][0].startswith(str(REPO)), "the input is not changed"
+
+
+def test_det3d_baseline_script_publishes_encoding_rows_and_keeps_other_blocks(tmp_path):
+    raw = [_det_run(tmp_path / f"raw_s{s}", s, m, train_map=m + 0.1) for s, m in ((1, 0.50), (0, 0.48))]
+    oracle = _det_run(tmp_path / "oracle_s0", 0, 0.77, source={"kind": "oracle"})
+    out = tmp_path / "det3d_baseline.json"
+    out.write_text(json.dumps({"table": "det3d_baseline", "unit": "percent", "quick_world": {"rows": {"a": 1}}}))
+    curve = tmp_path / "curve.json"
+    curve.write_text(json.dumps({"points": [{"epochs": 8, "holdout_mAP": 46.5}]}))
+    script = load_script("publish_det3d_baseline")
+    base = ["--encoding", "zvoxel", "--world", "benchmark", "--world-seed", "0", "--out", str(out)]
+    assert script.main(base + ["--raw", *map(str, raw), "--oracle", str(oracle), "--curve", str(curve),
+                               "--note", "8 epochs"]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["quick_world"] == {"rows": {"a": 1}} and doc["learning_curve"]["points"][0]["epochs"] == 8
+    r = doc["rows"]["zvoxel_raw"]
+    assert r["seeds"] == [0, 1] and r["mAP"] == [48.0, 50.0] and r["train_mAP"] == [58.0, 60.0]
+    assert doc["rows"]["zvoxel_oracle"]["mAP"] == [77.0] and (doc["world"], doc["world_seed"]) == ("benchmark", 0)
+    before = out.read_text()
+    assert script.main(base + ["--raw", str(oracle)]) == 2, "an oracle-painted run is no raw row"
+    other_world = ["--encoding", "zvoxel", "--world", "quick", "--world-seed", "0", "--out", str(out)]
+    assert script.main(other_world + ["--raw", str(raw[0])]) == 2, "rows of two worlds in one file"
+    assert out.read_text() == before, "a refused publish leaves the file as it was"
+    assert script.main(base + ["--oracle", str(oracle)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["rows"]["zvoxel_raw"] == r and doc["note"] == "8 epochs", "rows not named and the note stay"
