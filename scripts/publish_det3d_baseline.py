@@ -5,12 +5,14 @@ r"""Publish detector runs into docs/results/det3d_baseline.json (the results lay
         --raw runs/det3d_final/raw_e16_s0 runs/det3d_final/raw_e16_s1 \
         --oracle runs/det3d_final/oracle_e16_s0 --curve runs/det3d_lc/curve/curve.json --note "..."
 
-Rows ``<encoding>_raw`` and ``<encoding>_oracle``, each over its runs' seeds: mAP, NDS, per-class AP and
-the training split's mAP, in percent, with commits, run folders and detector wall seconds (read from each
-run's ``run.json`` and ``metrics_<split>.json`` by ``experiment.results_json.benchmark_row``, which also
-checks that a raw run read raw input and an oracle run the GT-mask store). ``--curve`` adds the held-out
-learning curve the schedule was chosen by (``scripts/det3d_learning_curve.py``). Rows named replace the
-same rows; other rows and blocks of the file stay.
+Rows ``<encoding>_raw`` and ``<encoding>_oracle`` of one world go to a block of the file (``--block``,
+default ``benchmark_world``: the world issue 13's checks are measured on). Each row holds, over its runs'
+seeds, mAP, NDS, per-class AP and the training split's mAP in percent, with commits, run folders and detector
+wall seconds, read from each run's ``run.json`` and ``metrics_<split>.json`` by
+``experiment.results_json.benchmark_row``, which also checks that a raw run read raw input and an oracle run
+the GT-mask store. ``--curve`` adds the held-out learning curve the schedule was chosen by
+(``scripts/det3d_learning_curve.py``). Rows named replace the same rows of the block; its other rows and the
+file's other blocks stay.
 """
 from __future__ import annotations
 
@@ -30,22 +32,23 @@ from scenes.provenance import git_commit  # noqa: E402
 TABLE = "det3d_baseline"
 
 
-def merged(doc: dict | None, rows: dict, header: dict, curve: dict | None, commit: str) -> dict:
-    """``doc`` with ``rows`` replacing the rows they name; its other rows and blocks kept."""
+def merged(doc: dict | None, block: str, rows: dict, header: dict, curve: dict | None, commit: str) -> dict:
+    """``doc`` with ``rows`` replacing the rows they name in ``block``; its other rows and blocks kept."""
     out = {"table": TABLE, "unit": "percent"}
     if doc:
         if doc.get("table") != TABLE or doc.get("unit") != "percent":
             raise DataError("det3d_baseline.json", "table", f"not a det3d baseline file: {doc.get('table')!r}")
-        theirs = (doc.get("world"), doc.get("world_seed"))
-        if doc.get("rows") and theirs != (header["world"], header["world_seed"]):
-            raise DataError("det3d_baseline.json", "world", f"its rows are of world {theirs}, these of "
-                            f"{(header['world'], header['world_seed'])}: one file's rows share one world")
         out.update(doc)
-    out.update(header, commit=commit)
-    out.setdefault("note", "")
-    out["rows"] = {**(doc or {}).get("rows", {}), **rows}
+    old = dict(out.get(block) or {})
+    theirs = (old.get("world"), old.get("world_seed"))
+    if old.get("rows") and theirs != (header["world"], header["world_seed"]):
+        raise DataError("det3d_baseline.json", block, f"its rows are of world {theirs}, these of "
+                        f"{(header['world'], header['world_seed'])}: one block's rows share one world")
+    new = {"note": "", **old, **header, "rows": {**old.get("rows", {}), **rows}}
     if curve is not None:
-        out["learning_curve"] = curve
+        new["learning_curve"] = curve
+    out[block] = new
+    out["commit"] = commit
     return out
 
 
@@ -54,6 +57,7 @@ def main(argv=None) -> int:
     ap.add_argument("--encoding", required=True, help="row prefix: the voxel encoding, e.g. zvoxel")
     ap.add_argument("--raw", nargs="+", default=[], help="raw detector runs, one per seed")
     ap.add_argument("--oracle", nargs="+", default=[], help="oracle-painted (GT mask) runs, one per seed")
+    ap.add_argument("--block", default="benchmark_world", help="the file's block the rows go to")
     ap.add_argument("--world", required=True)
     ap.add_argument("--world-seed", type=int, required=True)
     ap.add_argument("--val-split", default="synthetic_val")
@@ -70,7 +74,7 @@ def main(argv=None) -> int:
                 for row, runs in (("raw", args.raw), ("oracle", args.oracle)) if runs}
         curve = read_json(args.curve, "learning curve") if args.curve else None
         doc = read_json(args.out, "det3d baseline") if args.out.is_file() else None
-        out = merged(doc, rows, header, curve, git_commit(REPO).label)
+        out = merged(doc, args.block, rows, header, curve, git_commit(REPO).label)
     except DataError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -180,7 +180,9 @@ def test_det3d_baseline_script_publishes_encoding_rows_and_keeps_other_blocks(tm
     assert script.main(base + ["--raw", *map(str, raw), "--oracle", str(oracle), "--curve", str(curve),
                                "--note", "8 epochs"]) == 0
     doc = json.loads(out.read_text())
-    assert doc["quick_world"] == {"rows": {"a": 1}} and doc["learning_curve"]["points"][0]["epochs"] == 8
+    assert doc["quick_world"] == {"rows": {"a": 1}}
+    doc = doc["benchmark_world"]
+    assert doc["learning_curve"]["points"][0]["epochs"] == 8
     r = doc["rows"]["zvoxel_raw"]
     assert r["seeds"] == [0, 1] and r["mAP"] == [48.0, 50.0] and r["train_mAP"] == [58.0, 60.0]
     assert doc["rows"]["zvoxel_oracle"]["mAP"] == [77.0] and (doc["world"], doc["world_seed"]) == ("benchmark", 0)
@@ -190,5 +192,6 @@ def test_det3d_baseline_script_publishes_encoding_rows_and_keeps_other_blocks(tm
     assert script.main(other_world + ["--raw", str(raw[0])]) == 2, "rows of two worlds in one file"
     assert out.read_text() == before, "a refused publish leaves the file as it was"
     assert script.main(base + ["--oracle", str(oracle)]) == 0
-    doc = json.loads(out.read_text())
+    doc = json.loads(out.read_text())["benchmark_world"]
     assert doc["rows"]["zvoxel_raw"] == r and doc["note"] == "8 epochs", "rows not named and the note stay"
+    assert script.main(other_world + ["--raw", str(raw[0]), "--block", "quick_world_b"]) == 0, "another block"
