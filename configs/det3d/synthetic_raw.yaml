@@ -50,7 +50,9 @@ augment:
   translation_std: 0.5
   shuffle_points: false         # (hard voxelization's random subset is moot without a cap)
 train:
-  epochs: 8
+  # chosen on held-out training scenes 10-11 (trained on 0-9, seed 0; val not looked at): 8 / 12 / 16 epochs gave
+  # 46.5 / 53.8 / 59.4 mAP there (scripts/det3d_learning_curve.py, docs/RESULTS.md "det3d: the schedule")
+  epochs: 16
   batch_size: 4
   lr_max: 0.002
   num_workers: 1

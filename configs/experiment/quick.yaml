@@ -34,7 +34,7 @@ paint:
 det3d:
   raw: configs/det3d/synthetic_raw.yaml
   painted: configs/det3d/synthetic_painted.yaml
-  # 80 training keyframes x 10 epochs: 1/5 of the benchmark's steps
+  # 80 training keyframes x 10 epochs: 1/10 of the benchmark's steps (480 x 16)
   overrides: [train.epochs=10]
   processes: 1                    # the raw detector trains beside painting, the painted one after it
 jobs: 2

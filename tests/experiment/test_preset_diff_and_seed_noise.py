@@ -26,7 +26,7 @@ def test_an_override_shows_as_the_setting_it_changes_not_as_a_string():
     changed = load_experiment(BENCH, ["seg2d.overrides=[train.iterations=777]", "det3d.overrides=[train.epochs=3]"])
     diffs = {k: (a, b) for k, a, b in differences(changed, bench)}
     assert diffs["seg2d.lwsis.train.iterations"] == (777, 3000) and diffs["seg2d.boxinst.train.iterations"] == (777, 3000)
-    assert diffs["det3d.raw.train.epochs"] == (3, 8) and diffs["det3d.painted.train.epochs"] == (3, 8)
+    assert diffs["det3d.raw.train.epochs"] == (3, 16) and diffs["det3d.painted.train.epochs"] == (3, 16)
     assert not any(k.startswith("recipe.seg2d.overrides") for k in diffs), "the override string itself is not a setting"
     assert len(diffs) == 4
 
