@@ -18,11 +18,7 @@ import json
 import sys
 from pathlib import Path
 
-_REPO = Path(__file__).resolve().parents[1]
-if str(_REPO) not in sys.path:
-    sys.path.insert(0, str(_REPO))
-
-from scenes.splits import split_label  # noqa: E402
+from scenes.splits import split_label
 
 
 def _metrics(run: Path, split: str) -> dict:

@@ -20,14 +20,12 @@ import argparse
 import sys
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
-if str(REPO) not in sys.path:
-    sys.path.insert(0, str(REPO))
+from experiment.results_json import benchmark_row
+from scenes.errors import DataError
+from scenes.fileio import atomic_write_json, read_json
+from scenes.provenance import git_commit
 
-from experiment.results_json import benchmark_row  # noqa: E402
-from scenes.errors import DataError  # noqa: E402
-from scenes.fileio import atomic_write_json, read_json  # noqa: E402
-from scenes.provenance import git_commit  # noqa: E402
+REPO = Path(__file__).resolve().parents[1]
 
 TABLE = "det3d_baseline"
 
