@@ -18,6 +18,7 @@ import json
 import sys
 from pathlib import Path
 
+from scenes.fileio import atomic_write_json, read_json
 from scenes.splits import split_label
 
 
@@ -25,7 +26,7 @@ def _metrics(run: Path, split: str) -> dict:
     path = run / f"metrics_{split_label(split)}.json"
     if not path.is_file():
         raise SystemExit(f"{path}: missing (was the run trained with --val-split/--eval-also {split}?)")
-    return json.loads(path.read_text())
+    return read_json(path, "det3d metrics")
 
 
 def _train_wall_s(run: Path) -> float:
@@ -83,8 +84,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     points = sorted((curve_point(r, args.holdout, args.fit) for r in args.runs), key=lambda p: p["epochs"])
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "curve.json").write_text(json.dumps({"holdout": args.holdout, "fit": args.fit,
-                                                     "points": points}, indent=2))
+    atomic_write_json(args.out / "curve.json", {"holdout": args.holdout, "fit": args.fit, "points": points},
+                      indent=2)
     _plot(points, args.out / "curve.png")
     for p in points:
         print(f"{p['epochs']:>3} epochs  held-out {p['holdout_mAP']:6.2f}  fit {p['fit_mAP']:6.2f}  "
