@@ -9,6 +9,7 @@ training from its last checkpoint, painting and world generation sample by sampl
 from __future__ import annotations
 
 import contextlib
+import functools
 import json
 import os
 import shutil
@@ -122,7 +123,7 @@ def run_command(cmd: Sequence[str], log_path: Path, stage: str, env: dict | None
     with open(log_path, "ab") as log:
         log.write(f"\n$ {' '.join(map(str, cmd))}\n".encode())
         proc = subprocess.Popen([str(c) for c in cmd], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=full_env,
-                                preexec_fn=die_with_parent)
+                                preexec_fn=functools.partial(die_with_parent, os.getpid()))
         assert proc.stdout is not None
         for chunk in iter(lambda: proc.stdout.read1(4096), b""):
             log.write(chunk)

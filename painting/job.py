@@ -138,8 +138,8 @@ def paint_sample(sample: Sample, source: ScoreSource, config: PaintConfig) -> np
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(job: PaintJob, chash: str, threads: int | None) -> None:
-    die_with_parent()    # a killed job's workers must not paint on beside the run that resumes it
+def _init_worker(job: PaintJob, chash: str, threads: int | None, job_pid: int) -> None:
+    die_with_parent(job_pid)  # a killed job's workers must not paint on beside the run that resumes it
     set_threads(threads)
     _WORKER.update(job=job, chash=chash, dataset=job.dataset.open(), source=job.source_factory())
 
@@ -271,7 +271,7 @@ def run_job(job: PaintJob) -> JobReport:
         else:
             threads = max(1, (os.cpu_count() or 1) // job.workers)
             ctx = mp.get_context("spawn")   # numba's thread pool does not survive fork
-            with ctx.Pool(job.workers, initializer=_init_worker, initargs=(job, chash, threads)) as pool:
+            with ctx.Pool(job.workers, initializer=_init_worker, initargs=(job, chash, threads, os.getpid())) as pool:
                 for rec in pool.imap_unordered(_paint_one, todo):
                     record(rec)
     finally:

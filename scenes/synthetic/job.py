@@ -133,7 +133,7 @@ def generate_dataset(cfg: WorldConfig, seed: int, out: str | Path, workers: int 
                disable=not progress)
     if workers > 1 and len(jobs) > 1:
         ctx = mp.get_context("spawn")  # open3d's thread pools do not survive a fork
-        with ctx.Pool(min(workers, len(jobs)), initializer=_init_worker) as pool:
+        with ctx.Pool(min(workers, len(jobs)), initializer=_init_worker, initargs=(os.getpid(),)) as pool:
             for s in pool.imap_unordered(_work, jobs):
                 stats.append(s)
                 bar.update(1)
@@ -150,10 +150,10 @@ def generate_dataset(cfg: WorldConfig, seed: int, out: str | Path, workers: int 
             "dataroot": str(out), "version": VERSION}
 
 
-def _init_worker() -> None:
+def _init_worker(generator_pid: int) -> None:
     # a SIGTERM or SIGKILL of the generator skips the pool's clean-up, and its workers would go on
-    # writing scenes beside the run that resumes it
-    die_with_parent()
+    # writing scenes beside the run that resumes it; one still starting up at the kill must not either
+    die_with_parent(generator_pid)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 

@@ -32,3 +32,48 @@ def test_child_dies_when_its_parent_is_killed():
     while pid_alive(child) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert not pid_alive(child)
+
+
+LATE_CHILD = """
+import os, sys, time
+parent = os.getppid()
+print(os.getpid(), flush=True)
+while os.getppid() == parent:   # the parent is killed before this child asks to die with it
+    time.sleep(0.01)
+from scenes.processes import die_with_parent
+die_with_parent(parent)
+open(sys.argv[1], "w").close()
+"""
+
+LATE_PARENT = """
+import subprocess, sys, time
+child = subprocess.Popen([sys.executable, "-c", sys.argv[1], sys.argv[2]])
+time.sleep(60)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux-only")
+def test_a_child_that_asks_after_its_parent_died_kills_itself(tmp_path):
+    """The race a spawned pool worker runs: its parent is SIGKILLed while the worker's interpreter still
+    starts, before its initializer asks for the parent-death signal. Given the parent's pid it must not
+    go on as an orphan (the marker it would write after the call stays absent)."""
+    marker = tmp_path / "orphan_worked"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    parent = subprocess.Popen([sys.executable, "-c", LATE_PARENT, LATE_CHILD, str(marker)], env=env,
+                              stdout=subprocess.PIPE, text=True)
+    child = int(parent.stdout.readline())  # the child has noted its parent's pid
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + 20
+    while pid_alive(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not pid_alive(child)
+    assert not marker.exists()
+
+
+def test_a_child_whose_parent_lives_goes_on():
+    """The same call with the live parent's pid returns normally (the check does not kill every caller)."""
+    code = "import os; from scenes.processes import die_with_parent; die_with_parent(os.getppid()); print('ok')"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                         env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
