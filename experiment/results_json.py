@@ -32,6 +32,15 @@ def _pct(fraction: float) -> float:
     return round(100.0 * float(fraction), 3)
 
 
+def _epochs(run: Path) -> int | None:
+    """The schedule a detector run trained (``train.epochs`` of its ``config.yaml``); None where unrecorded."""
+    path = run / "config.yaml"
+    if not path.is_file():
+        return None
+    epochs = ((yaml.safe_load(path.read_text()) or {}).get("train") or {}).get("epochs")
+    return None if epochs is None else int(epochs)
+
+
 def _run_record(run: Path) -> dict[str, Any]:
     """``run.json``; a run stopped after its evaluation but before writing it has only ``config.yaml``, whose
     seed is taken, its commit and times then left unknown (null), never guessed."""
@@ -67,7 +76,7 @@ def det3d_seed(run: str | Path, val_split: str, train_split: str | None = None) 
     out = {"seed": int(info["seed"]), "mAP": _pct(m["mean_ap"]), "NDS": _pct(m["nd_score"]),
            "per_class": {c: _pct(m["mean_dist_aps"][c]) for c in DETECTION_CLASSES},
            "train_mAP": None, "commit": info.get("commit"), "det3d_wall_s": info.get("wall_s"),
-           "input": info.get("input"), "run": _shown(run)}
+           "input": info.get("input"), "epochs": _epochs(run), "run": _shown(run)}
     train = None if train_split is None else run / f"metrics_{split_label(train_split)}.json"
     if train is not None and train.is_file():
         out["train_mAP"] = _pct(read_json(train, "det3d metrics")["mean_ap"])
@@ -146,6 +155,9 @@ def benchmark_row(row: str, det3d_runs: Sequence[str | Path], val_split: str, tr
         raise DataError(dets[0]["run"], "seed", f"row {row!r} lists seed {seeds} twice")
     for d in dets:
         _check_source(row, d)
+    epochs = {d["epochs"] for d in dets}
+    if len(epochs) > 1:
+        raise DataError(dets[0]["run"], "train.epochs", f"row {row!r} mixes detector schedules {sorted(epochs, key=str)}")
     if seg2d_runs is not None and (SEG_ROWS.get(row) is None or len(seg2d_runs) != len(dets)):
         takes = "one seg2d run per detector run" if SEG_ROWS.get(row) else "no seg2d runs"
         raise DataError(row, "seg2d", f"row {row!r} takes {takes}, got {len(seg2d_runs)} for {len(dets)}")
@@ -153,7 +165,7 @@ def benchmark_row(row: str, det3d_runs: Sequence[str | Path], val_split: str, tr
     out = {"seeds": seeds, "mAP": [d["mAP"] for d in dets], "NDS": [d["NDS"] for d in dets],
            "per_class": {c: [d["per_class"][c] for d in dets] for c in DETECTION_CLASSES},
            "train_mAP": [d["train_mAP"] for d in dets], "commits": [d["commit"] for d in dets],
-           "det3d_runs": [d["run"] for d in dets]}
+           "det3d_runs": [d["run"] for d in dets], "det3d_epochs": epochs.pop()}
     stages = {"det3d": [d["det3d_wall_s"] for d in dets]}
     if row != "raw":
         stages["paint"] = [None] * len(dets)
@@ -184,6 +196,12 @@ def world_entry(world: str, world_seed: int, rows: Mapping[str, dict], note: str
     """One world's block: its rows in Table 3 order and the seed-paired gains over raw."""
     if "raw" not in rows:
         raise DataError(world, "rows", "the raw row is what every gain is measured against")
+    # a gain is only a painting gain between detectors trained alike; rows published before the schedule
+    # was recorded count as unrecorded (None), so they cannot sit beside recorded ones either
+    schedules = {r: rows[r].get("det3d_epochs") for r in rows}
+    if len(set(schedules.values())) > 1:
+        raise DataError(world, "det3d_epochs", f"rows trained for different numbers of epochs {schedules}; "
+                        "publish each schedule in its own block")
     ordered = {r: rows[r] for r in ROWS if r in rows}
     return {"world": world, "world_seed": int(world_seed), "note": note, "rows": ordered,
             "gains_vs_raw": gains_vs_raw(ordered)}
@@ -201,15 +219,16 @@ def shown_runs(entry: Mapping[str, Any]) -> dict[str, Any]:
     return {**entry, "rows": rows}
 
 
-def merge_world(doc: Mapping[str, Any] | None, entry: Mapping[str, Any], commit: str) -> dict[str, Any]:
-    """``doc`` with ``entry`` under its ``world_seed_<n>`` key; rows ``entry`` names replace the old ones,
-    other rows and worlds stay."""
+def merge_world(doc: Mapping[str, Any] | None, entry: Mapping[str, Any], commit: str,
+                key: str | None = None) -> dict[str, Any]:
+    """``doc`` with ``entry`` under ``key`` (default its ``world_seed_<n>``); rows ``entry`` names replace the
+    old ones, other rows and worlds stay."""
     out = {"table": TABLE, "unit": "percent", "commit": commit, "worlds": {}}
     if doc:
         if doc.get("table") != TABLE or doc.get("unit") != "percent":
             raise DataError("benchmark.json", "table", f"not a benchmark results file: {doc.get('table')!r}")
         out["worlds"] = {k: dict(v) for k, v in doc.get("worlds", {}).items()}
-    key = world_key(entry["world_seed"])
+    key = key or world_key(entry["world_seed"])
     old = out["worlds"].get(key, {})
     rows = {**old.get("rows", {}), **entry["rows"]}
     out["worlds"][key] = world_entry(entry["world"], entry["world_seed"], rows, entry.get("note") or old.get("note", ""))

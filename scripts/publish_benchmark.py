@@ -62,6 +62,8 @@ def main(argv=None) -> int:
     ap.add_argument("--world-seed", type=int, default=0)
     ap.add_argument("--row", nargs="+", action="append", metavar="ROW RUN", help="a row and its det3d run folders")
     ap.add_argument("--seg2d", nargs="+", action="append", metavar="ROW RUN", help="a row's seg2d run folders")
+    ap.add_argument("--block", help="the worlds key to write (default world_seed_<n>); e.g. an older schedule's "
+                    "rows kept beside the current ones")
     ap.add_argument("--val-split", default="synthetic_val")
     ap.add_argument("--train-split", default="synthetic_train", help="the training split whose mAP is reported")
     ap.add_argument("--note", default="", help="what the world's rows are (kept when not given)")
@@ -76,12 +78,12 @@ def main(argv=None) -> int:
             entry = entry_from_runs(args)
         out = Path(args.out)
         doc = read_json(out, "benchmark results") if out.is_file() else None
-        merged = merge_world(doc, entry, git_commit().label)   # checks the merged world (raw row present)
+        merged = merge_world(doc, entry, git_commit().label, args.block)   # checks the merged world (raw row present)
     except DataError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     atomic_write_json(out, merged, indent=1)
-    key = world_key(entry["world_seed"])
+    key = args.block or world_key(entry["world_seed"])
     w = merged["worlds"][key]
     for name, g in w["gains_vs_raw"].items():
         print(f"{key} {name} - raw: seeds {g['seeds']} mAP {g['mAP']}")

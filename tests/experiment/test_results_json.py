@@ -14,8 +14,8 @@ from scenes.errors import DataError
 from tests_common import REPO, load_script
 
 
-def _det_run(folder, seed, m_ap, source=None, train_map=None, record=True):
-    """A detector run folder as train_det3d.py leaves it, with made-up metrics."""
+def _det_run(folder, seed, m_ap, source=None, train_map=None, record=True, epochs=None):
+    """A detector run folder as train_det3d.py leaves it, with made-up metrics (``epochs``: its config.yaml's)."""
     folder.mkdir(parents=True)
     aps = {c: m_ap * (0.5 + i / 20) for i, c in enumerate(DETECTION_CLASSES)}
     (folder / "metrics_synthetic_val.json").write_text(json.dumps({"mean_ap": m_ap, "nd_score": m_ap / 2,
@@ -27,8 +27,10 @@ def _det_run(folder, seed, m_ap, source=None, train_map=None, record=True):
     if record:
         (folder / "run.json").write_text(json.dumps({"seed": seed, "commit": f"c{seed}", "wall_s": 10.0 + seed,
                                                      "input": {"painted": painted}}))
-    else:
-        (folder / "config.yaml").write_text(yaml.safe_dump({"train": {"seed": seed}}))
+    train = {"seed": seed, **({} if epochs is None else {"epochs": epochs})}
+    if not record or epochs is not None:
+        (folder / "config.yaml").write_text(yaml.safe_dump({"train": train}))
+    if not record:
         (folder / "model.pt").write_bytes(b"")
     return folder
 
@@ -152,6 +154,31 @@ def test_publish_script_writes_the_layout_from_run_folders(tmp_path, capsys):
     w = json.loads(out.read_text())["worlds"]["world_seed_2"]
     assert w["rows"]["lwsis"]["seeds"] == [0, 1] and w["rows"]["raw"]["seeds"] == [0] and w["note"] == "by hand"
     assert script.main(["--world-seed", "5", "--row", "lwsis", str(lw), "--out", str(out)]) == 2
+
+
+def test_rows_of_different_detector_schedules_never_share_a_world_block(tmp_path, capsys):
+    """A gain is only painting's between detectors trained alike: a row mixing schedules is refused, and so
+    is a world holding rows of two schedules; --block keeps an older schedule's rows beside the current."""
+    raw16 = [_det_run(tmp_path / f"raw16_s{s}", s, 0.6, epochs=16) for s in (0, 1)]
+    raw8 = _det_run(tmp_path / "raw8_s0", 0, 0.48, epochs=8)
+    seg = _seg_run(tmp_path / "seg" / "lwsis_s0", 0)
+    lw8 = _det_run(tmp_path / "lw8_s0", 0, 0.53, source=_seg_source(seg), epochs=8)
+    assert benchmark_row("raw", raw16, "synthetic_val")["det3d_epochs"] == 16
+    with pytest.raises(DataError, match="mixes detector schedules"):
+        benchmark_row("raw", [raw16[0], _det_run(tmp_path / "raw8_s1", 1, 0.5, epochs=8)], "synthetic_val")
+    with pytest.raises(DataError, match="different numbers of epochs"):
+        world_entry("benchmark", 0, {"raw": benchmark_row("raw", raw16, "synthetic_val"),
+                                     "lwsis": benchmark_row("lwsis", [lw8], "synthetic_val")})
+    out = tmp_path / "benchmark.json"
+    script = load_script("publish_benchmark")
+    assert script.main(["--row", "raw", str(raw8), "--row", "lwsis", str(lw8), "--out", str(out),
+                        "--block", "world_seed_0_8_epochs"]) == 0
+    assert script.main(["--row", "raw", *map(str, raw16), "--out", str(out)]) == 0
+    assert script.main(["--row", "lwsis", str(lw8), "--out", str(out)]) == 2, "an 8-epoch row beside 16-epoch raw"
+    worlds = json.loads(out.read_text())["worlds"]
+    assert set(worlds) == {"world_seed_0", "world_seed_0_8_epochs"}
+    assert worlds["world_seed_0"]["rows"]["raw"]["mAP"] == [60.0, 60.0] and "lwsis" not in worlds["world_seed_0"]["rows"]
+    assert worlds["world_seed_0_8_epochs"]["gains_vs_raw"]["lwsis"]["mAP"] == [5.0]
 
 
 def test_runs_recorded_by_another_checkout_are_named_relative_to_this_one(tmp_path):
