@@ -10,7 +10,9 @@ Measured in one process, each against a reference run in the same process:
 - a training step per sample (forward, loss, backward, AdamW) of the config, against the same network
   with CenterPoint's unfused separate-branch head and a 64/128-channel neck (``--reference``);
 - training throughput through the real loader (1 data worker, the thread policy of train_det3d.py);
-- inference ms/frame (voxelize + network + decode + NMS, eval mode) of the trained-for-a-few-steps model.
+- inference ms/frame (voxelize + network + decode + NMS, eval mode) of the trained-for-a-few-steps model;
+- with ``--profile-step``: where one training step's time goes (cProfile: spconv's rulebook, gathers and
+  scatter-adds, the GEMMs, the autograd engine's own C++ work), and the sparse encoder's effective GFLOP/s.
 It prints a projection of one full run (epochs x train samples + the val inference) to compare with
 the 12-minute budget; the authoritative number is a real `train_det3d.py` run, timed with `time`.
 """
@@ -90,6 +92,47 @@ def train_step_time(cfg, examples, steps: int):
     return model, wall / b, cpu / b
 
 
+SPCONV_PARTS = {"get_indice_pairs": "rulebook (get_indice_pairs)", "gather_cpu": "gathers (gather_cpu)",
+                "scatter_add_cpu": "scatter-adds (scatter_add_cpu)", "mm": "GEMMs (torch.mm)",
+                "run_backward": "autograd engine, own time (dense backward kernels)"}
+
+
+def step_profile(model, batch) -> dict:
+    """One training step under cProfile: seconds of spconv's CPU parts and the GEMMs, and the sparse
+    encoder's forward FLOPs (2 x rulebook pairs x C_in x C_out per layer, read from the cached rulebooks)."""
+    import cProfile
+    import pstats
+    import spconv.pytorch as spconv
+    sparse = [m for m in model.encoder.modules() if isinstance(m, (spconv.SubMConv3d, spconv.SparseConv3d))]
+    seen = {}
+
+    def keep(module, inputs, out):
+        pairs = out.indice_dict.get(module.indice_key)
+        # a 1x1x1 conv is one plain GEMM over the voxels, with no rulebook
+        seen[module] = inputs[0].features.new_tensor([len(inputs[0].features)]) if pairs is None else pairs.indice_pair_num
+    hooks = [m.register_forward_hook(keep) for m in sparse]
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.enable()
+    model.loss(batch)["loss"].backward()
+    prof.disable()
+    wall = time.perf_counter() - t0
+    for h in hooks:
+        h.remove()
+    model.zero_grad()
+    parts = {name: 0.0 for name in SPCONV_PARTS.values()}
+    for (_, _, fn), row in pstats.Stats(prof).stats.items():
+        for key, name in SPCONV_PARTS.items():
+            if fn.endswith(f" {key}>") or fn.endswith(f".{key}>") or fn == f"<method '{key}' of 'torch._C._EngineBase' objects>":
+                parts[name] += row[2]                           # tottime
+    # forward + backward of a conv is about 3x its forward FLOPs (output, input and weight gradients)
+    gflop = 3e-9 * sum(2.0 * float(seen[m].sum()) * m.in_channels * m.out_channels for m in sparse if m in seen)
+    sparse_s = sum(v for k, v in parts.items() if k != SPCONV_PARTS["run_backward"])
+    return {"step_s": wall, "parts_s": parts, "encoder_gflop_fwd_bwd": gflop,
+            "encoder_gemm_gflop_per_s": gflop / max(parts[SPCONV_PARTS["mm"]], 1e-9),
+            "encoder_gflop_per_s": gflop / max(sparse_s, 1e-9)}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", default=str(Path(__file__).resolve().parents[1] / "configs/det3d/synthetic_raw.yaml"))
@@ -107,6 +150,7 @@ def main(argv=None) -> int:
                                          "make decoding slower than a trained model's")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--json", help="also write the numbers here")
+    ap.add_argument("--profile-step", action="store_true", help="also profile one training step (spconv's parts)")
     args = ap.parse_args(argv)
 
     cfg = load_detector_config(args.config, args.set)
@@ -136,6 +180,7 @@ def main(argv=None) -> int:
                          for p in clouds], 3)[0] / len(clouds)
 
     model, step_wall, step_cpu = train_step_time(cfg, examples, args.steps)
+    profile = step_profile(model, collate(examples[:cfg.train.batch_size])) if args.profile_step else None
     ref_cfg = input_config(load_detector_config(args.config, args.set + REFERENCE_OVERRIDES), painted)
     _, ref_wall, ref_cpu = train_step_time(ref_cfg, examples, max(3, args.steps // 3))
 
@@ -192,6 +237,8 @@ def main(argv=None) -> int:
         "projected_full_run_min": projected / 60, "epochs": epochs,
         "load_average": os.getloadavg(),
     }
+    if profile is not None:
+        out["step_profile"] = profile
     for k, v in out.items():
         print(f"{k:38s} {v:.3f}" if isinstance(v, float) else f"{k:38s} {v}")
     if args.json:
