@@ -20,6 +20,8 @@ Design (measured in scripts/bench_painting.py, docs/BENCHMARKS.md):
 """
 from __future__ import annotations
 
+import os
+
 import numba as nb
 import numpy as np
 from numba import prange, types
@@ -27,6 +29,16 @@ from llvmlite import ir
 from numba.extending import intrinsic, overload
 
 from scenes.layout import NUM_SCORE_CHANNELS, RAW_DIMS
+
+# numba's OpenMP threading layer shares libgomp with torch. In a process that paints with a segmenter under
+# OMP_NUM_THREADS=1 (the recipe's one process per core), the first paint launch changed how the segmenter's
+# torch ops ran afterwards: 2.0-2.6x slower painting beside another busy process, and score maps that
+# differ in the last float16 bit from a 1-thread run (docs/BENCHMARKS.md, "numba's OpenMP and torch").
+# numba's own workqueue threads touch no OpenMP state. These kernels are its only parallel launches and
+# run from one thread at a time (the workqueue layer refuses concurrent launches), so they use it, unless
+# the user chose a layer (NUMBA_THREADING_LAYER). Read by numba at the first parallel launch.
+if not os.environ.get("NUMBA_THREADING_LAYER"):
+    nb.config.THREADING_LAYER = "workqueue"
 
 NS = NUM_SCORE_CHANNELS   # score channels: background + the classes (scenes.layout)
 RAW = RAW_DIMS            # raw channels copied through; the scores start at out[:, RAW]

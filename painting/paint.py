@@ -219,7 +219,11 @@ def paint_with_config(points: np.ndarray, views: Sequence[CameraView], config: P
 
 
 def set_threads(n: int | None) -> int:
-    """Limit numba's threads (e.g. per worker process); returns the number in use."""
+    """Limit numba's threads (e.g. per worker process); returns the number in use.
+
+    numba runs these kernels on its own workqueue threads, not OpenMP (painting.kernels), so the count
+    does not reach torch's in a process that runs both."""
     if n is not None:
         nb.set_num_threads(max(1, min(int(n), nb.config.NUMBA_NUM_THREADS)))
     return nb.get_num_threads()
+

@@ -91,13 +91,14 @@ def main(argv=None) -> int:
     import torch
 
     from painting.config import load_paint_config
-    from painting.paint import paint_with_config
+    from painting.paint import paint_with_config, set_threads
     from painting.views import views_from_sample
     from scenes import NuScenesReader
     from seg2d.checkpoint import load_segmenter
     from seg2d.paint_source import SegmenterPaintSource
 
     torch.set_num_threads(args.threads)
+    set_threads(args.threads)     # the paint kernels' threads, as many as torch's
     reader = NuScenesReader(args.data, args.version, args.split, nsweeps=10)
     step = max(1, len(reader) // args.samples)
     picks = list(range(0, min(len(reader), step * args.samples), step))

@@ -57,6 +57,7 @@ def main(argv=None) -> int:
     from painting.config import load_paint_config
     from painting.metrics import gt_channels
     from painting.paint import paint_with_config
+    from painting.paint import set_threads
     from painting.views import views_from_sample
     from scenes import NuScenesReader
     from scenes.fileio import atomic_write_json
@@ -66,6 +67,7 @@ def main(argv=None) -> int:
     from seg2d.model import RawPrediction
 
     torch.set_num_threads(args.threads)
+    set_threads(args.threads)     # the paint kernels' threads, as many as torch's
     label = split_label(args.split)
     src = SegmenterScoreSource.from_checkpoint(args.ckpt, batch_size=6)
     reader = NuScenesReader(args.data, args.version, args.split, nsweeps=1)
