@@ -41,7 +41,8 @@ def step_profile(model: CenterPoint, batch: DetBatch) -> dict:
     parts = {name: 0.0 for name in SPCONV_PARTS.values()}
     for (_, _, fn), row in pstats.Stats(prof).stats.items():
         for key, name in SPCONV_PARTS.items():
-            if fn.endswith(f" {key}>") or fn.endswith(f".{key}>") or fn == f"<method '{key}' of 'torch._C._EngineBase' objects>":
+            # builtins read "<built-in method torch.mm>", the engine "<method 'run_backward' of ...>"
+            if fn.endswith(f".{key}>") or fn.startswith(f"<method '{key}' "):
                 parts[name] += row[2]                           # tottime
     # forward + backward of a conv is about 3x its forward FLOPs (output, input and weight gradients)
     gflop = 3e-9 * sum(2.0 * float(seen[m].sum()) * m.in_channels * m.out_channels for m in sparse if m in seen)

@@ -226,4 +226,3 @@ def set_threads(n: int | None) -> int:
     if n is not None:
         nb.set_num_threads(max(1, min(int(n), nb.config.NUMBA_NUM_THREADS)))
     return nb.get_num_threads()
-

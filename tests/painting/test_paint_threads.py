@@ -16,7 +16,7 @@ import pytest
 from tests_common import REPO
 
 FORWARD_PAINT_FORWARD = """
-import json, os, sys, time
+import json, sys
 import numpy as np
 import torch
 from seg2d.checkpoint import save_segmenter

@@ -11,6 +11,18 @@ import pytest
 
 from tests_common import pid_alive
 
+ENV = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+
+
+def _kill_parent_and_wait_for(parent: subprocess.Popen, child: int, timeout: float) -> bool:
+    """SIGKILL ``parent``; whether ``child`` is gone within ``timeout`` seconds."""
+    parent.send_signal(signal.SIGKILL)
+    parent.wait()
+    deadline = time.monotonic() + timeout
+    while pid_alive(child) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return not pid_alive(child)
+
 PARENT = """
 import subprocess, sys, time
 from scenes.processes import die_with_parent
@@ -22,16 +34,10 @@ time.sleep(60)
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux-only")
 def test_child_dies_when_its_parent_is_killed():
-    parent = subprocess.Popen([sys.executable, "-c", PARENT], stdout=subprocess.PIPE, text=True,
-                              env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    parent = subprocess.Popen([sys.executable, "-c", PARENT], stdout=subprocess.PIPE, text=True, env=ENV)
     child = int(parent.stdout.readline())
     assert pid_alive(child)
-    parent.send_signal(signal.SIGKILL)
-    parent.wait()
-    deadline = time.monotonic() + 10
-    while pid_alive(child) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not pid_alive(child)
+    assert _kill_parent_and_wait_for(parent, child, 10)
 
 
 LATE_CHILD = """
@@ -58,22 +64,15 @@ def test_a_child_that_asks_after_its_parent_died_kills_itself(tmp_path):
     starts, before its initializer asks for the parent-death signal. Given the parent's pid it must not
     go on as an orphan (the marker it would write after the call stays absent)."""
     marker = tmp_path / "orphan_worked"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
-    parent = subprocess.Popen([sys.executable, "-c", LATE_PARENT, LATE_CHILD, str(marker)], env=env,
+    parent = subprocess.Popen([sys.executable, "-c", LATE_PARENT, LATE_CHILD, str(marker)], env=ENV,
                               stdout=subprocess.PIPE, text=True)
     child = int(parent.stdout.readline())  # the child has noted its parent's pid
-    parent.send_signal(signal.SIGKILL)
-    parent.wait()
-    deadline = time.monotonic() + 20
-    while pid_alive(child) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    assert not pid_alive(child)
+    assert _kill_parent_and_wait_for(parent, child, 20)
     assert not marker.exists()
 
 
 def test_a_child_whose_parent_lives_goes_on():
     """The same call with the live parent's pid returns normally (the check does not kill every caller)."""
     code = "import os; from scenes.processes import die_with_parent; die_with_parent(os.getppid()); print('ok')"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
-                         env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=ENV)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
