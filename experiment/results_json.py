@@ -237,6 +237,21 @@ def merge_world(doc: Mapping[str, Any] | None, entry: Mapping[str, Any], commit:
 
 
 
+def move_block(doc: Mapping[str, Any], src: str, dst: str, commit: str) -> dict[str, Any]:
+    """``doc`` with its worlds block ``src`` renamed ``dst``: how an older schedule's rows make way for a new
+    schedule's in ``world_seed_<n>`` and stay published beside them. Refuses a missing ``src`` and an existing
+    ``dst``, so no rows are dropped or overwritten."""
+    if doc.get("table") != TABLE or doc.get("unit") != "percent":
+        raise DataError("benchmark.json", "table", f"not a benchmark results file: {doc.get('table')!r}")
+    worlds = dict(doc.get("worlds", {}))
+    if src not in worlds:
+        raise DataError("benchmark.json", f"worlds.{src}", f"no such block to move (blocks: {sorted(worlds)})")
+    if dst in worlds:
+        raise DataError("benchmark.json", f"worlds.{dst}", "already exists; moving onto it would overwrite its rows")
+    worlds[dst] = worlds.pop(src)
+    return {**doc, "commit": commit, "worlds": worlds}
+
+
 def world_collected(entry: Mapping[str, Any]) -> dict[str, Any]:
     """A world's rows in the report's table layout (experiment.report), for its figures: per column
     {"mean", "std", "values"} over the row's own seeds, the seeds in each row's title."""

@@ -17,6 +17,11 @@ order of that row's ``--row`` runs; without it they are read from each detector'
 replace the same rows of that world; other rows and worlds stay. Every number is read from the runs' files.
 --markdown prints the world's Table 3 (mean ± std over each row's seeds) and its per-seed gains over raw;
 --figure PNG draws its per-class AP bars.
+
+A world block holds one detector schedule. Before a new schedule's rows replace a block's, keep the old ones
+under another key (alone, or in the same call, before the new rows are merged):
+
+    scripts/publish_benchmark.py --move-block world_seed_1 world_seed_1_8_epochs [--experiment runs/benchmark_w1]
 """
 from __future__ import annotations
 
@@ -24,8 +29,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiment.results_json import (benchmark_row, merge_world, shown_runs, world_collected, world_key,
-                                     world_markdown)
+from experiment.results_json import (benchmark_row, merge_world, move_block, shown_runs, world_collected,
+                                     world_key, world_markdown)
 from scenes.errors import DataError
 from scenes.fileio import atomic_write_json, read_json
 from scenes.provenance import git_commit
@@ -64,6 +69,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seg2d", nargs="+", action="append", metavar="ROW RUN", help="a row's seg2d run folders")
     ap.add_argument("--block", help="the worlds key to write (default world_seed_<n>); e.g. an older schedule's "
                     "rows kept beside the current ones")
+    ap.add_argument("--move-block", nargs=2, metavar=("SRC", "DST"), help="rename a worlds block first (e.g. an older "
+                    "schedule's rows making way for a new one's); alone, only that")
     ap.add_argument("--val-split", default="synthetic_val")
     ap.add_argument("--train-split", default="synthetic_train", help="the training split whose mAP is reported")
     ap.add_argument("--note", default="", help="what the world's rows are (kept when not given)")
@@ -71,13 +78,19 @@ def main(argv=None) -> int:
     ap.add_argument("--markdown", action="store_true", help="print the world's Table 3 and per-seed gains")
     ap.add_argument("--figure", help="draw the world's per-class AP bars (mean ± std over each row's seeds) to this PNG")
     args = ap.parse_args(argv)
+    out = Path(args.out)
     try:
+        doc = read_json(out, "benchmark results") if out.is_file() else None
+        if args.move_block:
+            doc = move_block(doc or {}, *args.move_block, git_commit().label)
+            if not (args.experiment or args.row):
+                atomic_write_json(out, doc, indent=1)
+                print(f"moved worlds.{args.move_block[0]} to worlds.{args.move_block[1]} in {out}")
+                return 0
         if args.experiment:
             entry = shown_runs(read_json(Path(args.experiment) / "benchmark_world.json", "experiment's benchmark entry"))
         else:
             entry = entry_from_runs(args)
-        out = Path(args.out)
-        doc = read_json(out, "benchmark results") if out.is_file() else None
         merged = merge_world(doc, entry, git_commit().label, args.block)   # checks the merged world (raw row present)
     except DataError as e:
         print(f"error: {e}", file=sys.stderr)

@@ -181,6 +181,35 @@ def test_rows_of_different_detector_schedules_never_share_a_world_block(tmp_path
     assert worlds["world_seed_0_8_epochs"]["gains_vs_raw"]["lwsis"]["mAP"] == [5.0]
 
 
+def test_moving_a_block_keeps_an_older_schedule_beside_the_new_one(tmp_path, capsys):
+    """--move-block renames a block so that a new schedule's rows can take its key. It never overwrites a
+    block or moves one that is not there, and a refused call leaves the file as it was."""
+    raw8 = _det_run(tmp_path / "raw8_s0", 0, 0.48, epochs=8)
+    raw16 = _det_run(tmp_path / "raw16_s0", 0, 0.6, epochs=16)
+    lw16 = _det_run(tmp_path / "lw16_s0", 0, 0.66, source=_seg_source(_seg_run(tmp_path / "seg" / "l0", 0)), epochs=16)
+    out = tmp_path / "benchmark.json"
+    script = load_script("publish_benchmark")
+    assert script.main(["--move-block", "world_seed_1", "old", "--out", str(out)]) == 2, "no file, no block"
+    assert not out.exists()
+    assert script.main(["--world-seed", "1", "--row", "raw", str(raw8), "--out", str(out)]) == 0
+    before = out.read_text()
+    assert script.main(["--move-block", "world_seed_9", "old", "--out", str(out)]) == 2
+    assert script.main(["--move-block", "world_seed_1", "world_seed_1", "--out", str(out)]) == 2
+    assert script.main(["--world-seed", "1", "--move-block", "world_seed_1", "old", "--row", "raw", str(lw16),
+                        "--out", str(out)]) == 2, "the move is not written when the rows are refused"
+    assert out.read_text() == before
+    assert script.main(["--world-seed", "1", "--move-block", "world_seed_1", "world_seed_1_8_epochs",
+                        "--row", "raw", str(raw16), "--row", "lwsis", str(lw16), "--out", str(out)]) == 0
+    worlds = json.loads(out.read_text())["worlds"]
+    assert set(worlds) == {"world_seed_1", "world_seed_1_8_epochs"}
+    assert worlds["world_seed_1"]["rows"]["raw"]["det3d_epochs"] == 16
+    assert np.isclose(worlds["world_seed_1"]["gains_vs_raw"]["lwsis"]["mAP"][0], 6.0)
+    assert worlds["world_seed_1_8_epochs"]["rows"]["raw"]["mAP"] == [48.0]
+    assert script.main(["--move-block", "world_seed_1_8_epochs", "w1_old", "--out", str(out)]) == 0
+    assert set(json.loads(out.read_text())["worlds"]) == {"world_seed_1", "w1_old"}
+    assert "moved worlds.world_seed_1_8_epochs to worlds.w1_old" in capsys.readouterr().out
+
+
 def test_runs_recorded_by_another_checkout_are_named_relative_to_this_one(tmp_path):
     """A recipe run from a worktree records /abs/path/to/this/repo/runs/...: published, it reads runs/..."""
     entry = {"world": "benchmark", "world_seed": 1, "rows": {
