@@ -219,14 +219,18 @@ def shown_runs(entry: Mapping[str, Any]) -> dict[str, Any]:
     return {**entry, "rows": rows}
 
 
+def _check_table(doc: Mapping[str, Any]) -> None:
+    if doc.get("table") != TABLE or doc.get("unit") != "percent":
+        raise DataError("benchmark.json", "table", f"not a benchmark results file: {doc.get('table')!r}")
+
+
 def merge_world(doc: Mapping[str, Any] | None, entry: Mapping[str, Any], commit: str,
                 key: str | None = None) -> dict[str, Any]:
     """``doc`` with ``entry`` under ``key`` (default its ``world_seed_<n>``); rows ``entry`` names replace the
     old ones, other rows and worlds stay."""
     out = {"table": TABLE, "unit": "percent", "commit": commit, "worlds": {}}
     if doc:
-        if doc.get("table") != TABLE or doc.get("unit") != "percent":
-            raise DataError("benchmark.json", "table", f"not a benchmark results file: {doc.get('table')!r}")
+        _check_table(doc)
         out["worlds"] = {k: dict(v) for k, v in doc.get("worlds", {}).items()}
     key = key or world_key(entry["world_seed"])
     old = out["worlds"].get(key, {})
@@ -235,14 +239,11 @@ def merge_world(doc: Mapping[str, Any] | None, entry: Mapping[str, Any], commit:
     return out
 
 
-
-
 def move_block(doc: Mapping[str, Any], src: str, dst: str, commit: str) -> dict[str, Any]:
     """``doc`` with its worlds block ``src`` renamed ``dst``: how an older schedule's rows make way for a new
     schedule's in ``world_seed_<n>`` and stay published beside them. Refuses a missing ``src`` and an existing
     ``dst``, so no rows are dropped or overwritten."""
-    if doc.get("table") != TABLE or doc.get("unit") != "percent":
-        raise DataError("benchmark.json", "table", f"not a benchmark results file: {doc.get('table')!r}")
+    _check_table(doc)
     worlds = dict(doc.get("worlds", {}))
     if src not in worlds:
         raise DataError("benchmark.json", f"worlds.{src}", f"no such block to move (blocks: {sorted(worlds)})")

@@ -78,11 +78,11 @@ def main(argv=None) -> int:
     ap.add_argument("--markdown", action="store_true", help="print the world's Table 3 and per-seed gains")
     ap.add_argument("--figure", help="draw the world's per-class AP bars (mean ± std over each row's seeds) to this PNG")
     args = ap.parse_args(argv)
-    out = Path(args.out)
+    out, commit = Path(args.out), git_commit().label
     try:
         doc = read_json(out, "benchmark results") if out.is_file() else None
         if args.move_block:
-            doc = move_block(doc or {}, *args.move_block, git_commit().label)
+            doc = move_block(doc or {}, *args.move_block, commit)
             if not (args.experiment or args.row):
                 atomic_write_json(out, doc, indent=1)
                 print(f"moved worlds.{args.move_block[0]} to worlds.{args.move_block[1]} in {out}")
@@ -91,7 +91,7 @@ def main(argv=None) -> int:
             entry = shown_runs(read_json(Path(args.experiment) / "benchmark_world.json", "experiment's benchmark entry"))
         else:
             entry = entry_from_runs(args)
-        merged = merge_world(doc, entry, git_commit().label, args.block)   # checks the merged world (raw row present)
+        merged = merge_world(doc, entry, commit, args.block)   # checks the merged world (raw row present)
     except DataError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
