@@ -4,10 +4,14 @@ r"""COCO mask AP of a trained segmenter on a split's ground-truth masks, or the 
     scripts/eval_seg2d.py --ckpt runs/seg2d/lwsis_s0/model_final.pt --data data/benchmark \
         --version v1.0-synthetic --split synthetic_val --out runs/seg2d/lwsis_s0/eval [--device cuda]
     scripts/eval_seg2d.py --table runs/seg2d/*_s* --out docs/seg2d_ablation
+    scripts/eval_seg2d.py --table RUN ... --out OUT --results seg2d_ablation "benchmark, world_seed 0" \
+        --merge-into docs/results/seg2d_ablation.json
 
 The first writes OUT/metrics.json (AP, AP50, AP75, APs, APm, APl, per class; percent) and
 OUT/masks_vs_gt.png; the second writes OUT/ablation.md and OUT/ablation.json (LWSIS Table 4 layout,
-mean +- std over seeds) from the runs' metrics.json files.
+mean +- std over seeds) from the runs' metrics.json files. With --results it also writes OUT/<TABLE>.json
+in the docs/results layout, and with --merge-into it adds those rows to a published file of that table
+(atomically; a row already there is refused and nothing is written), keeping the rows whose runs are gone.
 """
 from __future__ import annotations
 
@@ -34,6 +38,7 @@ def main(argv=None) -> int:
     ap.add_argument("--results", nargs=2, metavar=("TABLE", "WORLD"),
                     help="with --table: also write OUT/<TABLE>.json in the docs/results layout "
                          "(TABLE seg2d_ablation or seg2d_table1; WORLD e.g. 'benchmark, world_seed 0')")
+    ap.add_argument("--merge-into", metavar="JSON", help="with --results: add the new rows to this published file")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
     try:
@@ -46,7 +51,16 @@ def main(argv=None) -> int:
                 from seg2d.ablation import results_json
 
                 name, world = args.results
-                atomic_write_json(Path(args.out) / f"{name}.json", results_json(args.table, name, world), indent=1)
+                new = results_json(args.table, name, world)
+                atomic_write_json(Path(args.out) / f"{name}.json", new, indent=1)
+                if args.merge_into:
+                    from scenes.fileio import read_json
+                    from seg2d.ablation import merge_results
+
+                    merged = merge_results(read_json(args.merge_into, "published results"), new, args.merge_into)
+                    atomic_write_json(args.merge_into, merged, indent=1)
+            elif args.merge_into:
+                ap.error("--merge-into needs --results")
             print(markdown_table(table), end="")
             return 0
         if not (args.ckpt and args.data):

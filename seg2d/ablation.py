@@ -17,8 +17,8 @@ from scenes.fileio import atomic_write_bytes, atomic_write_json, read_json
 from .coco_eval import METRICS
 from .config import REFERENCE_VARIANTS, VARIANTS
 
-__all__ = ["ROWS", "TABLE1_ROWS", "ablation_table", "find_metrics", "markdown_table", "results_json", "table1",
-           "table1_markdown", "write_table"]
+__all__ = ["ROWS", "TABLE1_ROWS", "ablation_table", "find_metrics", "markdown_table", "merge_results", "results_json",
+           "table1", "table1_markdown", "write_table"]
 
 # variant -> (row label, PLA, GCR image, GCR geometry), in the paper's order.
 ROWS = {
@@ -169,6 +169,36 @@ def results_json(runs: Iterable[str | Path], table: str, world: str) -> dict:
     commits = sorted({c for r in rows.values() for c in r["commits"]})
     return {"table": table, "unit": "percent", "commit": commits[0] if len(commits) == 1 else commits,
             "world": world, "rows": rows, "sources": sources}
+
+
+def merge_results(published: dict, new: dict, path: str | Path = "published results") -> dict:
+    """``published`` (a docs/results file) with ``new``'s rows added, for rows whose runs are gone from disk.
+
+    Both must be the same table of the same world in percent. A variant already published is refused
+    (retrain it under another name, or move the old row to ``superseded`` by hand, saying why), so a row is
+    never half replaced. Rows follow the table's order; commits and sources are the union, published ones
+    first; every other key of ``published`` (``superseded``, ``shared_box_stage``, ...) is kept as it is.
+    """
+    for key in ("table", "unit", "world"):
+        if published.get(key) != new.get(key):
+            raise DataError(path, key, f"is {published.get(key)!r}, the new rows' is {new.get(key)!r}")
+    clash = sorted(set(published["rows"]) & set(new["rows"]))
+    if clash:
+        raise DataError(path, "rows", f"{', '.join(clash)} already published; nothing merged")
+    order = list(ROWS if new["table"] == "seg2d_ablation" else TABLE1_ROWS)
+    rows = {**published["rows"], **new["rows"]}
+    unknown = sorted(set(rows) - set(order))
+    if unknown:
+        raise DataError(path, "rows", f"{', '.join(unknown)} not rows of {new['table']}")
+
+    def as_list(c):
+        return [c] if isinstance(c, str) else list(c)
+
+    commits = sorted(set(as_list(published["commit"])) | set(as_list(new["commit"])))
+    sources = list(published.get("sources", []))
+    return {**published, "commit": commits[0] if len(commits) == 1 else commits,
+            "rows": {v: rows[v] for v in order if v in rows},
+            "sources": sources + [s for s in new.get("sources", []) if s not in sources]}
 
 
 def write_table(runs: Iterable[str | Path], out: str | Path) -> dict:
