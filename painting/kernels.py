@@ -449,3 +449,63 @@ def decode_half_kernel(bits):
     for i in range(bits.shape[0]):
         out[i] = to_f32(bits[i])
     return out
+
+
+# numpy's float32 sum of a row of NS values, in numpy's own order (pairwise_sum, numpy/_core/src/umath/
+# loops_utils.h.src): under 8 values left to right; 8 to 128 values as eight strided partial sums joined
+# as a tree, then the tail left to right. The store's decoder renormalised with ``scores.sum(axis=1)``
+# before, and the kernel keeps those sums bit for bit (the detectors read them).
+assert NS <= 128, "the pairwise order below holds for rows of at most 128 values"
+
+
+@nb.njit(inline="always")
+def _numpy_row_sum(a):
+    n = a.shape[0]
+    if n < 8:
+        res = np.float32(0.0)
+        for i in range(n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3, r4, r5, r6, r7 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7]
+    i = 8
+    while i < n - n % 8:
+        r0 += a[i]
+        r1 += a[i + 1]
+        r2 += a[i + 2]
+        r3 += a[i + 3]
+        r4 += a[i + 4]
+        r5 += a[i + 5]
+        r6 += a[i + 6]
+        r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[i]
+        i += 1
+    return res
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def decode_store_kernel(words, out_bits, out):
+    """A painted store's records -> float32 [N, RAW + NS] points, scores renormalised, in one pass.
+
+    ``words`` [N, RAW * 2 + NS] uint16 is the record array viewed as little-endian 16-bit words: each raw
+    float32 is two words (low first), copied bit for bit into ``out_bits`` (uint32); each score is a float16
+    widened exactly and divided by the row's sum where that is > 0, into ``out`` (float32). ``out_bits`` and
+    ``out`` view one buffer; the kernel writes disjoint columns of it. 10x the numpy decode (structured
+    field copies, a float16 cast and a masked divide: 50 against 5 ms per 280k-point sample).
+    """
+    n = words.shape[0]
+    sc = np.empty(NS, np.float32)
+    for i in range(n):
+        for k in range(RAW):
+            out_bits[i, k] = np.uint32(words[i, 2 * k]) | (np.uint32(words[i, 2 * k + 1]) << np.uint32(16))
+        for k in range(NS):
+            sc[k] = _half_bits_to_f32(words[i, 2 * RAW + k])
+        total = _numpy_row_sum(sc)
+        if total > 0:
+            for k in range(NS):
+                out[i, RAW + k] = sc[k] / total
+        else:
+            for k in range(NS):
+                out[i, RAW + k] = sc[k]

@@ -4,6 +4,7 @@ Per camera it projects every point, masks, gathers the map pixels and normalises
 and the same float32 operations in the same order as :func:`painting.paint.paint`, so the two agree bit for
 bit. ``tests/painting/test_paint_properties.py`` checks that on random rigs and clouds and
 ``scripts/bench_painting.py`` times both. It is written for clarity, not speed; nothing else should call it.
+:func:`reference_decode` is the same for the painted store's sample decoder (``painting.store.decode_painted``).
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from painting.paint import zbuffer_cells
 from painting.views import CameraView
 from scenes.layout import NUM_SCORE_CHANNELS, PAINTED_DIMS, RAW_DIMS, SCORES_START
 
-__all__ = ["reference_paint"]
+__all__ = ["reference_decode", "reference_paint"]
 
 F32 = np.float32
 
@@ -102,3 +103,17 @@ def _occluded(d, fu, fw, view: CameraView, occ: OcclusionConfig) -> np.ndarray:
     pad = np.pad(zb, ((ry, ry), (0, 0)), constant_values=F32(3.0e38))
     zb = np.min([pad[k:k + gh] for k in range(2 * ry + 1)], axis=0).reshape(-1)
     return d > zb[ci] * (F32(1.0) + F32(occ.rel_tol)) + F32(occ.abs_tol)
+
+
+def reference_decode(rec: np.ndarray) -> np.ndarray:
+    """A store sample's records (``painting.store.POINT_DTYPE``) -> float32 [N, PAINTED_DIMS] with numpy:
+    field copies, the float16 scores widened, then divided by their row sum (numpy's) where it is > 0.
+    ``decode_painted`` must equal it bit for bit."""
+    out = np.empty((len(rec), PAINTED_DIMS), F32)
+    out[:, :3], out[:, 3], out[:, 4] = rec["xyz"], rec["intensity"], rec["time_lag"]
+    scores = out[:, SCORES_START:]
+    scores[:] = rec["scores"]
+    total = scores.sum(axis=1)
+    seen = total > 0
+    scores[seen] /= total[seen, None]
+    return out

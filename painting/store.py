@@ -31,6 +31,7 @@ from typing import Any, Iterable, Iterator, Mapping
 import numpy as np
 
 from painting.config import config_hash
+from painting.kernels import decode_store_kernel
 from scenes.layout import NUM_SCORE_CHANNELS, PAINTED_DIMS, PAINTED_FIELDS, SCORES_START
 from scenes.errors import DataError, UnknownTokenError
 from scenes.fileio import atomic_write_bytes, file_lock, read_json
@@ -44,6 +45,11 @@ LOCK_FILE = ".lock"
 POINT_DTYPE = np.dtype([("xyz", "<f4", (3,)), ("intensity", "<f4"), ("time_lag", "<f4"),
                         ("scores", "<f2", (NUM_SCORE_CHANNELS,))])
 CHANNELS = PAINTED_FIELDS   # the manifest's "channels" (scenes.layout)
+
+
+# The decoder reads the records as native 16-bit words; the file format is little-endian.
+assert np.little_endian, "painting.store decodes little-endian records as native words"
+assert POINT_DTYPE.itemsize == 2 * (SCORES_START * 2 + NUM_SCORE_CHANNELS)
 
 
 # ------------------------------------------------------------------------------------------ sample files
@@ -71,16 +77,12 @@ def decode_painted(path: str | Path) -> np.ndarray:
         raise DataError(path, "painted points", f"cannot read: {e}") from e
     if rec.dtype != POINT_DTYPE or rec.ndim != 1:
         raise DataError(path, "painted points", f"expected a 1-D {POINT_DTYPE} array, got {rec.dtype} {rec.shape}")
-    out = np.empty((len(rec), PAINTED_DIMS), np.float32)
-    out[:, :3] = rec["xyz"]
-    out[:, 3] = rec["intensity"]
-    out[:, 4] = rec["time_lag"]
-    scores = out[:, SCORES_START:]
-    scores[:] = rec["scores"]
-    total = scores.sum(axis=1)
-    seen = total > 0
-    scores[seen] /= total[seen, None]
-    return out
+    if not rec.flags.c_contiguous:   # np.load gives a contiguous array; the word view below needs one
+        rec = np.ascontiguousarray(rec)
+    bits = np.empty((len(rec), PAINTED_DIMS), np.uint32)
+    words = rec.view(np.uint16).reshape(len(rec), POINT_DTYPE.itemsize // 2)
+    decode_store_kernel(words, bits, bits.view(np.float32))
+    return bits.view(np.float32)
 
 
 def sample_relpath(token: str) -> str:

@@ -11,6 +11,12 @@ score maps at each stride (full resolution 1600 x 900, or stride 4). Both
 implementations run on the same inputs; the outputs must be identical (bit for bit: the reference does the
 same float32 operations in the same order). Prints points x cameras per second, ms per frame and the
 speed-up, for the default policy with and without the occlusion filter.
+
+    scripts/bench_painting.py --store runs/benchmark/painted/lwsis_s0/synthetic_train [--samples 40]
+
+times the store's sample decoder instead (``painting.store.decode_painted``, what every det3d loader step
+reads) against the numpy reference (``painting.reference.reference_decode``) on the store's first sample
+files, file reads included and warm in the page cache; the outputs must be identical bit for bit.
 """
 from __future__ import annotations
 
@@ -24,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from painting.config import OcclusionConfig
-from painting.reference import reference_paint
+from painting.reference import reference_decode, reference_paint
 from painting.views import views_from_sample
 from scenes.layout import NUM_SCORE_CHANNELS, SCORES_START
 
@@ -69,6 +75,30 @@ def _compare(points, views, occ, runs: int, threads: int) -> dict:
             "seen": round(float((ours[:, SCORES_START:].sum(1) > 0).mean()), 4)}
 
 
+def bench_decode(store: Path, samples: int, runs: int) -> dict:
+    """decode_painted vs np.load + reference_decode over the first ``samples`` files of a store, best of
+    ``runs`` passes each (alternating), after one pass that warms the page cache and compiles the kernel."""
+    from painting.store import SAMPLES_DIR, decode_painted
+
+    files = sorted((store / SAMPLES_DIR).glob("*.npy"))[:samples]
+    if not files:
+        raise SystemExit(f"error: {store / SAMPLES_DIR}: no sample files")
+    identical = all(np.array_equal(decode_painted(f).view(np.uint32),
+                                   reference_decode(np.load(f, allow_pickle=False)).view(np.uint32)) for f in files)
+    best = {"ours": float("inf"), "reference": float("inf")}
+    for _ in range(runs):
+        for name, fn in (("ours", decode_painted), ("reference", lambda f: reference_decode(np.load(f, allow_pickle=False)))):
+            t0 = time.perf_counter()
+            for f in files:
+                fn(f)
+            best[name] = min(best[name], (time.perf_counter() - t0) / len(files))
+    points = sum(len(np.load(f, mmap_mode="r")) for f in files) / len(files)
+    return {"store": str(store), "samples": len(files), "points_per_sample": round(points),
+            "ours_ms": round(best["ours"] * 1e3, 2), "reference_ms": round(best["reference"] * 1e3, 2),
+            "speedup": round(best["reference"] / best["ours"], 1), "identical": identical,
+            "loadavg": [round(x, 2) for x in os.getloadavg()]}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=str(REAL))
@@ -77,7 +107,13 @@ def main(argv=None) -> int:
     ap.add_argument("--strides", default="4,1", help="score-map strides to run")
     ap.add_argument("--runs", type=int, default=7)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--store", type=Path, help="time the store decoder on this painted store split instead")
+    ap.add_argument("--samples", type=int, default=40, help="with --store: sample files to decode")
     args = ap.parse_args(argv)
+    if args.store is not None:
+        row = bench_decode(args.store, args.samples, args.runs)
+        print(json.dumps(row))
+        return 0 if row["identical"] else 1
 
     from painting.paint import set_threads
     from scenes.sample_json import load_sample_json

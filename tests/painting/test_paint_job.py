@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import functools
+import json
 import os
 import shutil
 import signal
@@ -17,11 +18,13 @@ import pytest
 from painting.config import PaintConfig
 from painting.job import DatasetSpec, PaintJob, run_job
 from painting.sources import DirectorySource, ScoreMapWriter
-from painting.store import PaintedStore, decode_painted, encode_painted
+from painting.reference import reference_decode
+from painting.store import POINT_DTYPE, PaintedStore, decode_painted, encode_painted
 from scenes.errors import DataError
 from scenes.fixtures import write_fixture_dataset
+from scenes.layout import NUM_SCORE_CHANNELS, PAINTED_DIMS, SCORES_START
 from scenes.reader import NuScenesReader
-from tests_common import child_pids, pid_alive
+from tests_common import child_pids, load_script, pid_alive
 
 REPO = Path(__file__).resolve().parents[2]
 VERSION = "v1.0-fixture"
@@ -205,6 +208,42 @@ def test_sample_file_roundtrip_is_exact_and_deterministic():
     np.testing.assert_allclose(back[:, 5:], painted[:, 5:], atol=1e-3)
     np.testing.assert_allclose(back[:400, 5:].sum(axis=1), 1.0, atol=1e-6)
     assert (back[400:, 5:] == 0).all()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_sample_decoder_equals_the_numpy_decode_bit_for_bit(tmp_path, seed):
+    """Raw channels of any bit pattern but NaN, scores from float16 subnormals to 1, unseen rows, and rows
+    whose score sum rounds differently left to right than numpy's pairwise order (the seeds vary them)."""
+    rng = np.random.default_rng(seed)
+    n = 5000
+    rec = np.zeros(n, POINT_DTYPE)
+    raw = rng.integers(0, 2**32, size=(n, SCORES_START), dtype=np.uint32).view(np.float32)
+    raw[np.isnan(raw)] = 0.0
+    rec["xyz"], rec["intensity"], rec["time_lag"] = raw[:, :3], raw[:, 3], raw[:, 4]
+    scale = np.float32(10.0) ** rng.uniform(-7, 0, size=(n, NUM_SCORE_CHANNELS)).astype(np.float32)
+    rec["scores"] = (rng.random((n, NUM_SCORE_CHANNELS), dtype=np.float32) * scale).astype(np.float16)
+    rec["scores"][: n // 10] = 0   # unseen points stay all zeros
+    path = tmp_path / "sample.npy"
+    np.save(path, rec)
+    got = decode_painted(path)
+    assert got.dtype == np.float32 and got.shape == (n, PAINTED_DIMS)
+    assert np.array_equal(got.view(np.uint32), reference_decode(rec).view(np.uint32))
+    np.save(path, rec[:0])
+    assert decode_painted(path).shape == (0, PAINTED_DIMS)
+
+
+def test_decoder_bench_times_a_store_and_checks_identity(tmp_path, capsys):
+    samples = tmp_path / "store" / "samples"
+    samples.mkdir(parents=True)
+    rng = np.random.default_rng(3)
+    for k in range(2):
+        painted = np.zeros((300, PAINTED_DIMS), np.float32)
+        painted[:, SCORES_START:] = rng.random((300, NUM_SCORE_CHANNELS), dtype=np.float32)
+        (samples / f"t{k}.npy").write_bytes(encode_painted(painted))
+    bench = load_script("bench_painting")
+    assert bench.main(["--store", str(tmp_path / "store"), "--samples", "2", "--runs", "1"]) == 0
+    row = json.loads(capsys.readouterr().out)
+    assert row["identical"] and row["samples"] == 2 and row["points_per_sample"] == 300
 
 
 def test_directory_source_errors(world, tmp_path):
