@@ -77,8 +77,6 @@ def decode_painted(path: str | Path) -> np.ndarray:
         raise DataError(path, "painted points", f"cannot read: {e}") from e
     if rec.dtype != POINT_DTYPE or rec.ndim != 1:
         raise DataError(path, "painted points", f"expected a 1-D {POINT_DTYPE} array, got {rec.dtype} {rec.shape}")
-    if not rec.flags.c_contiguous:   # np.load gives a contiguous array; the word view below needs one
-        rec = np.ascontiguousarray(rec)
     bits = np.empty((len(rec), PAINTED_DIMS), np.uint32)
     words = rec.view(np.uint16).reshape(len(rec), POINT_DTYPE.itemsize // 2)
     decode_store_kernel(words, bits, bits.view(np.float32))

@@ -83,8 +83,10 @@ def bench_decode(store: Path, samples: int, runs: int) -> dict:
     files = sorted((store / SAMPLES_DIR).glob("*.npy"))[:samples]
     if not files:
         raise SystemExit(f"error: {store / SAMPLES_DIR}: no sample files")
-    identical = all(np.array_equal(decode_painted(f).view(np.uint32),
-                                   reference_decode(np.load(f, allow_pickle=False)).view(np.uint32)) for f in files)
+    decoded = [(decode_painted(f), reference_decode(np.load(f, allow_pickle=False))) for f in files]
+    identical = all(np.array_equal(a.view(np.uint32), b.view(np.uint32)) for a, b in decoded)
+    points = sum(len(a) for a, _ in decoded) / len(files)
+    del decoded
     best = {"ours": float("inf"), "reference": float("inf")}
     for _ in range(runs):
         for name, fn in (("ours", decode_painted), ("reference", lambda f: reference_decode(np.load(f, allow_pickle=False)))):
@@ -92,7 +94,6 @@ def bench_decode(store: Path, samples: int, runs: int) -> dict:
             for f in files:
                 fn(f)
             best[name] = min(best[name], (time.perf_counter() - t0) / len(files))
-    points = sum(len(np.load(f, mmap_mode="r")) for f in files) / len(files)
     return {"store": str(store), "samples": len(files), "points_per_sample": round(points),
             "ours_ms": round(best["ours"] * 1e3, 2), "reference_ms": round(best["reference"] * 1e3, 2),
             "speedup": round(best["reference"] / best["ours"], 1), "identical": identical,

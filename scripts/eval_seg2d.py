@@ -41,6 +41,8 @@ def main(argv=None) -> int:
     ap.add_argument("--merge-into", metavar="JSON", help="with --results: add the new rows to this published file")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
+    if args.merge_into and not args.results:
+        ap.error("--merge-into needs --results")
     try:
         if args.table:
             from seg2d.ablation import markdown_table, write_table
@@ -59,8 +61,6 @@ def main(argv=None) -> int:
 
                     merged = merge_results(read_json(args.merge_into, "published results"), new, args.merge_into)
                     atomic_write_json(args.merge_into, merged, indent=1)
-            elif args.merge_into:
-                ap.error("--merge-into needs --results")
             print(markdown_table(table), end="")
             return 0
         if not (args.ckpt and args.data):

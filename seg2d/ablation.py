@@ -151,6 +151,15 @@ def table1_markdown(table: dict, metrics: tuple[str, ...] = METRICS) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _row_order(table: str) -> list[str]:
+    """A published table's variants in its order: Table 4's for seg2d_ablation, else Table 1's."""
+    return list(ROWS if table == "seg2d_ablation" else TABLE1_ROWS)
+
+
+def _as_list(commit: str | list[str]) -> list[str]:
+    return [commit] if isinstance(commit, str) else list(commit)
+
+
 def results_json(runs: Iterable[str | Path], table: str, world: str) -> dict:
     """A published results file (docs/results layout, docs/CONVENTIONS.md): percent, one value per seed.
 
@@ -158,7 +167,7 @@ def results_json(runs: Iterable[str | Path], table: str, world: str) -> dict:
     each row holds ``seeds`` and, per metric and per class, the values in the order of ``seeds``.
     """
     by_variant, sources = _gather(runs)
-    order = ROWS if table == "seg2d_ablation" else TABLE1_ROWS
+    order = _row_order(table)
     rows = {}
     for variant in (v for v in order if v in by_variant):
         ms = [by_variant[variant][s] for s in sorted(by_variant[variant])]
@@ -185,16 +194,12 @@ def merge_results(published: dict, new: dict, path: str | Path = "published resu
     clash = sorted(set(published["rows"]) & set(new["rows"]))
     if clash:
         raise DataError(path, "rows", f"{', '.join(clash)} already published; nothing merged")
-    order = list(ROWS if new["table"] == "seg2d_ablation" else TABLE1_ROWS)
+    order = _row_order(new["table"])
     rows = {**published["rows"], **new["rows"]}
     unknown = sorted(set(rows) - set(order))
     if unknown:
         raise DataError(path, "rows", f"{', '.join(unknown)} not rows of {new['table']}")
-
-    def as_list(c):
-        return [c] if isinstance(c, str) else list(c)
-
-    commits = sorted(set(as_list(published["commit"])) | set(as_list(new["commit"])))
+    commits = sorted(set(_as_list(published["commit"])) | set(_as_list(new["commit"])))
     sources = list(published.get("sources", []))
     return {**published, "commit": commits[0] if len(commits) == 1 else commits,
             "rows": {v: rows[v] for v in order if v in rows},
