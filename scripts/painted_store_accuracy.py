@@ -8,7 +8,9 @@ Pools every keyframe point (time lag 0) of every sample: ``bg_bleed`` is the sha
 outside every GT 3D box whose top score is a foreground class (a road painted "car" shows up here);
 ``fg_recall`` / ``fg_precision`` are the object points' (painting.metrics); ``per_class`` splits them by
 class: ``recall`` over the seen points inside that class's boxes, ``precision`` over the seen points painted
-that class, ``bg_share`` the part of those painted from outside every box. Prints one JSON object.
+that class, ``bg_share`` the part of those painted from outside every box; ``confusion`` counts the seen points
+by their box's channel (row: background, then the classes) and their top-scoring channel (column), so a class
+painted as another (a trailer as truck) shows where ``per_class`` only says "not right". Prints one JSON object.
 """
 from __future__ import annotations
 
@@ -39,6 +41,7 @@ def main(argv=None) -> int:
     counts = dict.fromkeys(("bg_seen", "bg_painted_fg", "fg_seen", "fg_right", "pred_fg", "pred_fg_right"), 0)
     k = len(DETECTION_CLASSES) + 1                     # channel 0 is background (docs/CONVENTIONS.md)
     per = {n: np.zeros(k, np.int64) for n in ("seen", "right", "pred", "pred_bg")}
+    confusion = np.zeros((k, k), np.int64)
     samples = 0
     for token in store.tokens:
         painted = store.load(token)
@@ -57,6 +60,7 @@ def main(argv=None) -> int:
         per["right"] += np.bincount(gt[seen & (pred == gt)], minlength=k)
         per["pred"] += np.bincount(pred[seen], minlength=k)
         per["pred_bg"] += np.bincount(pred[seen & ~fg], minlength=k)
+        confusion += np.bincount(gt[seen].astype(np.int64) * k + pred[seen], minlength=k * k).reshape(k, k)
         samples += 1
     ratio = lambda a, b: round(100.0 * counts[a] / counts[b], 3) if counts[b] else None  # noqa: E731
     pct = lambda a, b: round(100.0 * int(a) / int(b), 3) if b else None  # noqa: E731
@@ -66,7 +70,9 @@ def main(argv=None) -> int:
                  for i, c in enumerate(DETECTION_CLASSES, start=1)}
     print(json.dumps({"store": args.store, "samples": samples, "bg_bleed": ratio("bg_painted_fg", "bg_seen"),
                       "fg_recall": ratio("fg_right", "fg_seen"), "fg_precision": ratio("pred_fg_right", "pred_fg"),
-                      "unit": "percent of keyframe points", **counts, "per_class": per_class}, indent=1))
+                      "unit": "percent of keyframe points", **counts, "per_class": per_class,
+                      "confusion": {"channels": ["background", *DETECTION_CLASSES], "rows": "box channel",
+                                    "columns": "top-scoring channel", "counts": confusion.tolist()}}, indent=1))
     return 0 if samples else 2
 
 

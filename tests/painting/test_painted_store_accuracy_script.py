@@ -53,3 +53,12 @@ def test_bleed_and_recall_pool_the_keyframe_points(tiny_world_root, tmp_path, ca
     assert np.isclose(right, out["fg_right"], rtol=1e-4)
     bg = sum(c["bg_share"] * c["painted"] / 100.0 for c in pc.values() if c["painted"])
     assert np.isclose(bg, out["bg_painted_fg"], rtol=1e-4)
+    # the confusion matrix holds every pooled count: its margins and diagonal are the numbers above
+    conf = np.asarray(out["confusion"]["counts"])
+    assert out["confusion"]["channels"] == ["background", *DETECTION_CLASSES] and conf.shape == (11, 11)
+    assert conf[0].sum() == out["bg_seen"] and conf[0, 1:].sum() == out["bg_painted_fg"]
+    assert conf[1:].sum() == out["fg_seen"] and np.trace(conf[1:, 1:]) == out["fg_right"]
+    assert conf[:, 1:].sum() == out["pred_fg"]
+    for i, c in enumerate(DETECTION_CLASSES, start=1):
+        assert conf[i].sum() == pc[c]["seen"] and conf[:, i].sum() == pc[c]["painted"]
+        assert conf[i, i] == round(pc[c]["recall"] * pc[c]["seen"] / 100.0) if pc[c]["seen"] else conf[i, i] == 0
