@@ -83,13 +83,19 @@ def bench_decode(store: Path, samples: int, runs: int) -> dict:
     files = sorted((store / SAMPLES_DIR).glob("*.npy"))[:samples]
     if not files:
         raise SystemExit(f"error: {store / SAMPLES_DIR}: no sample files")
-    decoded = [(decode_painted(f), reference_decode(np.load(f, allow_pickle=False))) for f in files]
-    identical = all(np.array_equal(a.view(np.uint32), b.view(np.uint32)) for a, b in decoded)
-    points = sum(len(a) for a, _ in decoded) / len(files)
-    del decoded
+
+    def reference(f: Path) -> np.ndarray:
+        return reference_decode(np.load(f, allow_pickle=False))
+
+    identical, total = True, 0
+    for f in files:   # one sample at a time: 40 decoded samples of both kinds would hold over 1 GB
+        ours = decode_painted(f)
+        identical = np.array_equal(ours.view(np.uint32), reference(f).view(np.uint32)) and identical
+        total += len(ours)
+    points = total / len(files)
     best = {"ours": float("inf"), "reference": float("inf")}
     for _ in range(runs):
-        for name, fn in (("ours", decode_painted), ("reference", lambda f: reference_decode(np.load(f, allow_pickle=False)))):
+        for name, fn in (("ours", decode_painted), ("reference", reference)):
             t0 = time.perf_counter()
             for f in files:
                 fn(f)

@@ -38,10 +38,8 @@ def main(argv=None) -> int:
     store = PaintedStore(args.store)
     reader = NuScenesReader(args.data, args.version, args.split, nsweeps=1)
     lag = RAW_FIELDS.index("time_lag")
-    counts = dict.fromkeys(("bg_seen", "bg_painted_fg", "fg_seen", "fg_right", "pred_fg", "pred_fg_right"), 0)
     k = len(DETECTION_CLASSES) + 1                     # channel 0 is background (docs/CONVENTIONS.md)
-    per = {n: np.zeros(k, np.int64) for n in ("seen", "right", "pred", "pred_bg")}
-    confusion = np.zeros((k, k), np.int64)
+    confusion = np.zeros((k, k), np.int64)              # [box channel, top-scoring channel] of the seen points
     samples = 0
     for token in store.tokens:
         painted = store.load(token)
@@ -49,24 +47,19 @@ def main(argv=None) -> int:
         boxes = reader.load(reader.index.sample_lookup[token], with_points=False).boxes
         gt, _ = gt_channels(painted, boxes)
         seen, pred = seen_and_argmax(painted)
-        fg = gt > 0
-        counts["bg_seen"] += int((~fg & seen).sum())
-        counts["bg_painted_fg"] += int((~fg & seen & (pred > 0)).sum())
-        counts["fg_seen"] += int((fg & seen).sum())
-        counts["fg_right"] += int((fg & seen & (pred == gt)).sum())
-        counts["pred_fg"] += int((seen & (pred > 0)).sum())
-        counts["pred_fg_right"] += int((seen & (pred > 0) & (pred == gt)).sum())
-        per["seen"] += np.bincount(gt[seen], minlength=k)
-        per["right"] += np.bincount(gt[seen & (pred == gt)], minlength=k)
-        per["pred"] += np.bincount(pred[seen], minlength=k)
-        per["pred_bg"] += np.bincount(pred[seen & ~fg], minlength=k)
         confusion += np.bincount(gt[seen].astype(np.int64) * k + pred[seen], minlength=k * k).reshape(k, k)
         samples += 1
+    # every pooled count is a sum over the confusion matrix (a right point is on the diagonal of the classes)
+    right = np.diag(confusion)
+    counts = {"bg_seen": int(confusion[0].sum()), "bg_painted_fg": int(confusion[0, 1:].sum()),
+              "fg_seen": int(confusion[1:].sum()), "fg_right": int(right[1:].sum()),
+              "pred_fg": int(confusion[:, 1:].sum()), "pred_fg_right": int(right[1:].sum())}
+    seen_per, painted_per = confusion.sum(axis=1), confusion.sum(axis=0)
     ratio = lambda a, b: round(100.0 * counts[a] / counts[b], 3) if counts[b] else None  # noqa: E731
     pct = lambda a, b: round(100.0 * int(a) / int(b), 3) if b else None  # noqa: E731
-    per_class = {c: {"recall": pct(per["right"][i], per["seen"][i]), "precision": pct(per["right"][i], per["pred"][i]),
-                     "bg_share": pct(per["pred_bg"][i], per["pred"][i]), "seen": int(per["seen"][i]),
-                     "painted": int(per["pred"][i])}
+    per_class = {c: {"recall": pct(right[i], seen_per[i]), "precision": pct(right[i], painted_per[i]),
+                     "bg_share": pct(confusion[0, i], painted_per[i]), "seen": int(seen_per[i]),
+                     "painted": int(painted_per[i])}
                  for i, c in enumerate(DETECTION_CLASSES, start=1)}
     print(json.dumps({"store": args.store, "samples": samples, "bg_bleed": ratio("bg_painted_fg", "bg_seen"),
                       "fg_recall": ratio("fg_right", "fg_seen"), "fg_precision": ratio("pred_fg_right", "pred_fg"),
