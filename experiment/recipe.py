@@ -196,6 +196,9 @@ class Recipe:
             if p.seg_min_score > 0:  # only then in the key, so stores painted before the option stay valid
                 src_args += ["--seg-min-score", str(p.seg_min_score)]
                 src_key["min_score"] = p.seg_min_score
+            if p.seg_cross_class_iou < 1:  # likewise
+                src_args += ["--seg-cross-class-iou", str(p.seg_cross_class_iou)]
+                src_key["cross_class_iou"] = p.seg_cross_class_iou
             if p.seg_precision is not None:  # likewise; "auto" keys as "auto": the store records what it ran
                 src_args += ["--seg-precision", p.seg_precision]
                 src_key["precision"] = p.seg_precision

@@ -7,7 +7,7 @@
         [--set occlusion.enabled=true] [--preview PNG [--preview-token TOKEN]]
 
 Score sources: --seg a seg2d checkpoint (seg2d.paint_source.SegmenterPaintSource, torch; --seg-min-score paints only
-instances scoring at least that); --oracle the ground-truth
+instances scoring at least that, --seg-cross-class-iou suppresses overlapping detections across classes); --oracle the ground-truth
 masks DATAROOT/VERSION/instance_masks.json (the "oracle painting" row only); --scores a score-map directory
 (painting.sources: DIR/score_maps.json + DIR/<camera sample_data token>.npy float16 (11, h, w)).
 --data may also be a folder holding one exported keyframe (sample.json, as tests/data/nuscenes_sample);
@@ -87,6 +87,9 @@ def main(argv=None) -> int:
                     help="seg2d input resize factor (default: the checkpoint's input.scale)")
     ap.add_argument("--seg-min-score", type=float, default=0.0,
                     help="paint only seg2d instances scoring at least this (default 0: all it detects)")
+    ap.add_argument("--seg-cross-class-iou", type=float, default=1.0,
+                    help="keep only the higher-scoring of two seg2d detections of different classes whose boxes "
+                         "overlap by more than this IoU (default 1: off)")
     ap.add_argument("--seg-map-size", choices=("model", "image"), default="model",
                     help="seg2d score maps at the model's input resolution (default) or the camera's")
     ap.add_argument("--seg-precision", choices=PRECISIONS, default=None,
@@ -115,7 +118,8 @@ def main(argv=None) -> int:
             from seg2d.paint_source import SegmenterPaintSource
 
             factory = functools.partial(SegmenterPaintSource, args.seg, args.seg_input_scale, args.device,
-                                        args.seg_min_score, args.seg_map_size, args.seg_precision)
+                                        args.seg_min_score, args.seg_map_size, args.seg_precision,
+                                        args.seg_cross_class_iou)
         elif args.oracle:
             if spec.version == SAMPLE_JSON:
                 raise DataError(data, "--oracle", "an exported keyframe has no instance masks")

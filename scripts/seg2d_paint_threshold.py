@@ -1,16 +1,21 @@
 #!/usr/bin/env python3
-r"""Choose painting's detection threshold (``min_score``) on held-out TRAINING scenes, from the 3D boxes only.
+r"""Choose painting's detection threshold (``min_score``) and cross-class suppression (``cross_class_iou``) on
+held-out TRAINING scenes, from the 3D boxes only.
 
     .venv/bin/python scripts/seg2d_paint_threshold.py --ckpt runs/lc/boxinst_lr0.0003/snapshots/model_003000.pt \
         --data runs/benchmark/world --split configs/splits/benchmark_train_holdout.json --out runs/paint_thresh
 
 The checkpoint must not have trained on the split (the learning-curve models train on
 ``benchmark_train_fit`` and hold ``benchmark_train_holdout`` out). Each keyframe's points are painted with
-the segmenter's score maps, keeping only instances scoring >= t, for every t; with the occlusion filter off
-and on. Against the ground-truth 3D boxes (the weak labels training sees; no masks): ``bg_bleed`` (seen
-points outside every box painted a class), ``fg_recall`` (seen object points painted their box's class)
-and their balance ``(fg_recall + 1 - bg_bleed) / 2``, which picks t. Writes OUT/paint_threshold.json and a
-plot OUT/paint_threshold.png; prints the table.
+the segmenter's score maps, keeping only instances scoring >= t, for every t, and for every cross-class
+IoU u (1: off) only the higher-scoring of two detections of different classes whose boxes overlap by more
+than u; with the occlusion filter off and on. Against the ground-truth 3D boxes (the weak labels training
+sees; no masks): ``bg_bleed`` (seen points outside every box painted a class), ``fg_recall`` (seen object
+points painted their box's class) and their balance ``(fg_recall + 1 - bg_bleed) / 2``, which picks (t, u).
+Reported beside them: ``fg_other`` (seen object points painted another object class: the confusion
+cross-class suppression targets), and the soft scores the detector reads, ``fg_own_score`` (mean score of
+the box's class on seen object points) and ``bg_score`` (mean background score on seen background points).
+Writes OUT/paint_threshold.json and a plot OUT/paint_threshold.png; prints the table.
 
 On the validation split it only reports (the bleed of a final model, docs/RESULTS.md): the table then marks
 the best balance, but a threshold is never chosen there.
@@ -23,21 +28,29 @@ from pathlib import Path
 
 import numpy as np
 
-COUNTS = ("bg_seen", "bg_fg", "fg_seen", "fg_right")
+COUNTS = ("bg_seen", "bg_fg", "fg_seen", "fg_right", "fg_other")
+SUMS = ("fg_own_score_sum", "bg_score_sum")
 
 
 def _counts(painted: np.ndarray, gt: np.ndarray) -> np.ndarray:
+    """[COUNTS + SUMS] of one painted cloud against its points' box channels (float64: exact for counts)."""
+    from scenes.layout import SCORES_START
     from painting.metrics import seen_and_argmax
 
     seen, pred = seen_and_argmax(painted)
     fg = gt > 0
+    scores = painted[:, SCORES_START:].astype(np.float64)
+    own = np.take_along_axis(scores, gt[:, None], axis=1)[:, 0]  # the box's channel (background outside boxes)
     return np.array([(~fg & seen).sum(), (~fg & seen & (pred > 0)).sum(), (fg & seen).sum(),
-                     (fg & seen & (pred == gt)).sum()], np.int64)
+                     (fg & seen & (pred == gt)).sum(), (fg & seen & (pred > 0) & (pred != gt)).sum(),
+                     own[fg & seen].sum(), own[~fg & seen].sum()], np.float64)
 
 
 def _rates(c: np.ndarray) -> dict[str, float]:
     bleed, recall = c[1] / max(c[0], 1), c[3] / max(c[2], 1)
-    return {"bg_bleed": 100 * bleed, "fg_recall": 100 * recall, "balanced": 100 * (recall + 1 - bleed) / 2}
+    return {"bg_bleed": 100 * bleed, "fg_recall": 100 * recall, "balanced": 100 * (recall + 1 - bleed) / 2,
+            "fg_other": 100 * c[4] / max(c[2], 1), "fg_own_score": 100 * c[5] / max(c[2], 1),
+            "bg_score": 100 * c[6] / max(c[0], 1)}
 
 
 def main(argv=None) -> int:
@@ -47,6 +60,8 @@ def main(argv=None) -> int:
     ap.add_argument("--version", default="v1.0-synthetic")
     ap.add_argument("--split", required=True, help="held-out training scenes (a split file), or a split to report on")
     ap.add_argument("--thresholds", type=float, nargs="+", default=[0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    ap.add_argument("--cross-class-ious", type=float, nargs="+", default=[1.0],
+                    help="cross-class suppression IoUs to try (1: off, the default alone)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
@@ -64,7 +79,6 @@ def main(argv=None) -> int:
     from scenes.provenance import git_commit
     from scenes.splits import split_label
     from seg2d.inference import SegmenterScoreSource, combine_scores, predict
-    from seg2d.model import RawPrediction
 
     torch.set_num_threads(args.threads)
     set_threads(args.threads)     # the paint kernels' threads, as many as torch's
@@ -73,29 +87,33 @@ def main(argv=None) -> int:
     reader = NuScenesReader(args.data, args.version, args.split, nsweeps=1)
     configs = {"occlusion off": load_paint_config(None, ["occlusion.enabled=false"]),
                "occlusion on": load_paint_config(None, ["occlusion.enabled=true"])}
-    counts = {(occ, t): np.zeros(len(COUNTS), np.int64) for occ in configs for t in args.thresholds}
+    grid = [(t, u) for u in args.cross_class_ious for t in args.thresholds]
+    counts = {(occ, t, u): np.zeros(len(COUNTS) + len(SUMS)) for occ in configs for t, u in grid}
     for sample in tqdm(reader, desc=f"{label} keyframes"):
         names = list(sample.cameras)
         images = [sample.cameras[n].image for n in names]
         raws = predict(src.model, images, src.input_scale)
         gt, _ = gt_channels(sample.points, sample.boxes)
-        for t in args.thresholds:
-            kept = [RawPrediction(r.detections.select(r.detections.scores >= t), r.mask_probs[r.detections.scores >= t],
-                                  r.image_size, r.mask_stride) for r in raws]
-            maps = {n: combine_scores(r, src.num_classes, im.shape[:2]).numpy() for n, r, im in zip(names, kept, images)}
+        for t, u in grid:
+            maps = {n: combine_scores(_filtered(r, t, u), src.num_classes,
+                                      im.shape[:2]).numpy() for n, r, im in zip(names, raws, images)}
             views = views_from_sample(sample, maps)
             for occ, cfg in configs.items():
-                counts[(occ, t)] += _counts(paint_with_config(sample.points, views, cfg).painted, gt)
+                counts[(occ, t, u)] += _counts(paint_with_config(sample.points, views, cfg).painted, gt)
 
-    rows = [{"occlusion": occ, "min_score": t, **_rates(c), **dict(zip(COUNTS, c.tolist()))}
-            for (occ, t), c in counts.items()]
-    best = {occ: max((r for r in rows if r["occlusion"] == occ), key=lambda r: r["balanced"])["min_score"]
-            for occ in configs}
-    print("| occlusion | min_score | bg_bleed % | fg_recall % | balanced % |\n|---|---|---|---|---|")
+    rows = [{"occlusion": occ, "min_score": t, "cross_class_iou": u, **_rates(c),
+             **{k: int(v) for k, v in zip(COUNTS, c)}, **{k: float(v) for k, v in zip(SUMS, c[len(COUNTS):])}}
+            for (occ, t, u), c in counts.items()]
+    best = {occ: max((r for r in rows if r["occlusion"] == occ), key=lambda r: r["balanced"]) for occ in configs}
+    best = {occ: {"min_score": r["min_score"], "cross_class_iou": r["cross_class_iou"]} for occ, r in best.items()}
+    print("| occlusion | min_score | cross_class_iou | bg_bleed % | fg_recall % | balanced % | fg_other % | "
+          "fg_own_score % | bg_score % |\n|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        mark = " **best balance**" if best[r["occlusion"]] == r["min_score"] else ""
-        print(f"| {r['occlusion']} | {r['min_score']:.2f}{mark} | {r['bg_bleed']:.1f} | {r['fg_recall']:.1f} | "
-              f"{r['balanced']:.1f} |")
+        pick = {"min_score": r["min_score"], "cross_class_iou": r["cross_class_iou"]}
+        mark = " **best balance**" if best[r["occlusion"]] == pick else ""
+        print(f"| {r['occlusion']} | {r['min_score']:.2f}{mark} | {r['cross_class_iou']:.2f} | {r['bg_bleed']:.1f} | "
+              f"{r['fg_recall']:.1f} | {r['balanced']:.1f} | {r['fg_other']:.1f} | {r['fg_own_score']:.1f} | "
+              f"{r['bg_score']:.1f} |")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "paint_threshold.json", {
@@ -106,21 +124,41 @@ def main(argv=None) -> int:
     return 0
 
 
+def _filtered(raw, t: float, u: float):
+    """``raw`` keeping the detections scoring >= t and, below u = 1, those cross-class suppression at IoU u
+    keeps: the prediction the model returns with min_score=t, cross_class_iou=u (masks are per detection)."""
+    from seg2d.fcos_postprocess import cross_class_keep
+    from seg2d.model import RawPrediction
+
+    keep = raw.detections.scores >= t
+    dets, probs = raw.detections.select(keep), raw.mask_probs[keep]
+    keep = cross_class_keep(dets, u)
+    return RawPrediction(dets.select(keep), probs[keep], raw.image_size, raw.mask_stride)
+
+
 def _plot(rows: list[dict], split: str, png: Path) -> None:
+    """Per occlusion setting, the rates against min_score: one line style per cross-class IoU."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    for occ, style in (("occlusion off", "-"), ("occlusion on", "--")):
-        rs = [r for r in rows if r["occlusion"] == occ]
-        ts = [r["min_score"] for r in rs]
-        for key, colour in (("bg_bleed", "tab:red"), ("fg_recall", "tab:green"), ("balanced", "tab:blue")):
-            ax.plot(ts, [r[key] for r in rs], style, color=colour, label=f"{key} ({occ})")
-    ax.set_xlabel("painting min_score"), ax.set_ylabel("% of keyframe points")
-    ax.set_title(f"{split}: keyframe points vs GT 3D boxes")
-    ax.legend(fontsize=6, ncol=2)
+    occs = ("occlusion off", "occlusion on")
+    ious = sorted({r["cross_class_iou"] for r in rows}, reverse=True)
+    styles = ("-", "--", ":", "-.")
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
+    for ax, occ in zip(axes, occs):
+        for u, style in zip(ious, styles * len(ious)):
+            rs = [r for r in rows if r["occlusion"] == occ and r["cross_class_iou"] == u]
+            ts = [r["min_score"] for r in rs]
+            tag = "off" if u >= 1 else f"{u:g}"
+            for key, colour in (("bg_bleed", "tab:red"), ("fg_recall", "tab:green"), ("balanced", "tab:blue"),
+                                ("fg_other", "tab:orange")):
+                ax.plot(ts, [r[key] for r in rs], style, color=colour, label=f"{key}, cross-class {tag}")
+        ax.set_xlabel("painting min_score"), ax.set_title(f"{split}, {occ}: keyframe points vs GT 3D boxes",
+                                                          fontsize=9)
+    axes[0].set_ylabel("% of seen points")
+    axes[1].legend(fontsize=6, ncol=2)
     fig.tight_layout()
     fig.savefig(png, dpi=120)
     plt.close(fig)

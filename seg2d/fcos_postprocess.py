@@ -1,4 +1,5 @@
-"""FCOS decoding and class-aware NMS (torch only: torchvision is not a dependency)."""
+"""FCOS decoding, class-aware NMS and the optional cross-class suppression painting may apply (torch only:
+torchvision is not a dependency)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
@@ -7,7 +8,7 @@ import torch
 
 from .fcos import FCOSOutputs
 
-__all__ = ["Detections", "batched_nms", "box_iou", "decode_detections", "nms"]
+__all__ = ["Detections", "batched_nms", "box_iou", "cross_class_keep", "decode_detections", "nms"]
 
 
 def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -72,6 +73,22 @@ class Detections:
     def select(self, keep: torch.Tensor) -> "Detections":
         """The detections where the [N] bool mask ``keep`` holds (order kept)."""
         return Detections(*(getattr(self, f.name)[keep] for f in fields(self)))
+
+
+def cross_class_keep(dets: Detections, iou_thresh: float) -> torch.Tensor:
+    """[N] bool: the detections class-agnostic greedy NMS keeps at ``iou_thresh`` (>= 1: all of them).
+
+    Decoding's NMS is class-aware, so one object can come out as two detections of different classes (a
+    truck also detected as a trailer). For painting that puts a second class's score on the object's points;
+    this keeps only the higher-scoring of two detections whose boxes overlap by more than ``iou_thresh``.
+    Applied after a score threshold it gives the same set as before it (a detection is only ever suppressed
+    by a higher-scoring one).
+    """
+    keep = torch.zeros(len(dets.scores), dtype=torch.bool, device=dets.scores.device)
+    if iou_thresh >= 1.0:
+        return keep.fill_(True)
+    keep[nms(dets.boxes, dets.scores, iou_thresh)] = True
+    return keep
 
 
 def decode_detections(

@@ -201,15 +201,15 @@ def _model_inputs(
 
 @torch.no_grad()
 def predict(model: LWSISModel, images: Sequence[np.ndarray], input_scale: float = 1.0,
-            min_score: float = 0.0) -> list[RawPrediction]:
-    """Run the model on H x W x 3 uint8 RGB images resized by ``input_scale`` (``min_score``: see
-    :meth:`LWSISModel.predict`)."""
+            min_score: float = 0.0, cross_class_iou: float = 1.0) -> list[RawPrediction]:
+    """Run the model on H x W x 3 uint8 RGB images resized by ``input_scale`` (``min_score`` and
+    ``cross_class_iou``: see :meth:`LWSISModel.predict`)."""
     device = next(model.parameters()).device
     batch, sizes = _model_inputs(images, input_scale, model.size_divisibility)
     was_training = model.training
     model.eval()
     try:
-        return model.predict(batch.to(device), sizes, min_score)
+        return model.predict(batch.to(device), sizes, min_score, cross_class_iou)
     finally:
         model.train(was_training)
 
@@ -238,10 +238,12 @@ class SegmenterScoreSource:
             resolution (the image resized by ``input_scale``), which covers the same image: the masks are
             stride-4 cells of that input, so finer maps only interpolate, and at 800 x 450 the dense
             full-resolution maps cost more than the network.
+        cross_class_iou: below 1, keep only the higher-scoring of two detections of different classes whose
+            boxes overlap by more than this (``fcos_postprocess.cross_class_keep``; 1: off).
     """
 
     def __init__(self, model: LWSISModel, input_scale: float = 1.0, batch_size: int = 2,
-                 min_score: float = 0.0, map_size: str = "image") -> None:
+                 min_score: float = 0.0, map_size: str = "image", cross_class_iou: float = 1.0) -> None:
         check_input_scale(input_scale, "input_scale")
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -250,6 +252,9 @@ class SegmenterScoreSource:
         self.map_size = map_size
         if not 0.0 <= min_score < 1.0:
             raise ValueError(f"min_score must be in [0, 1), got {min_score}")
+        if not 0.0 < cross_class_iou <= 1.0:
+            raise ValueError(f"cross_class_iou must be in (0, 1], got {cross_class_iou}")
+        self.cross_class_iou = cross_class_iou
         self.model = inference_copy(model)
         self.input_scale, self.batch_size, self.min_score = input_scale, batch_size, min_score
         self.num_classes = model.fcos.num_classes
@@ -258,6 +263,7 @@ class SegmenterScoreSource:
     def from_checkpoint(
         cls, path: str | Path, input_scale: float | None = None, batch_size: int = 2, device: str = "cpu",
         min_score: float = 0.0, map_size: str = "image", precision: str | None = None,
+        cross_class_iou: float = 1.0,
     ) -> "SegmenterScoreSource":
         """``input_scale=None`` runs the model at the scale it was trained at (``input.scale``): the
         receptive fields and FCOS levels were learned at that object size, so full-resolution input shifts
@@ -274,13 +280,13 @@ class SegmenterScoreSource:
         if dtype is not None:
             model.set_compute(dtype, cfg.compute.channels_last)
         return cls(model, cfg.input.scale if input_scale is None else input_scale, batch_size, min_score,
-                   map_size)
+                   map_size, cross_class_iou)
 
     def _predictions(self, images: Sequence[np.ndarray]) -> Iterator[tuple[RawPrediction, np.ndarray]]:
         """(raw prediction, image) of each image, run ``batch_size`` images at a time."""
         for i in range(0, len(images), self.batch_size):
             chunk = images[i : i + self.batch_size]
-            yield from zip(predict(self.model, chunk, self.input_scale, self.min_score), chunk)
+            yield from zip(predict(self.model, chunk, self.input_scale, self.min_score, self.cross_class_iou), chunk)
 
     def instances(self, images: Sequence[np.ndarray]) -> list[Instances]:
         """Instances of each image, in that image's pixel frame."""

@@ -31,10 +31,12 @@ class SegmenterPaintSource:
             camera's (``SegmenterScoreSource``; painting maps pixels by scale).
         precision: the network's inference precision, fp32, bf16 or auto (None: the checkpoint's
             ``compute.precision``; ``SegmenterScoreSource.from_checkpoint``).
+        cross_class_iou: below 1, suppress detections across classes at this box IoU (``SegmenterScoreSource``).
     """
 
     def __init__(self, checkpoint: str | Path, input_scale: float | None = None, device: str = "cpu",
-                 min_score: float = 0.0, map_size: str = "model", precision: str | None = None) -> None:
+                 min_score: float = 0.0, map_size: str = "model", precision: str | None = None,
+                 cross_class_iou: float = 1.0) -> None:
         from .inference import SegmenterScoreSource
 
         self.checkpoint = Path(checkpoint)
@@ -42,7 +44,7 @@ class SegmenterPaintSource:
             raise DataError(self.checkpoint, "--seg", "checkpoint not found")
         self.seg = SegmenterScoreSource.from_checkpoint(self.checkpoint, input_scale=input_scale, device=device,
                                                         batch_size=6, min_score=min_score, map_size=map_size,
-                                                        precision=precision)
+                                                        precision=precision, cross_class_iou=cross_class_iou)
         self.precision = None if precision is None else str(self.seg.model.compute_dtype).removeprefix("torch.")
         self._sha = file_sha256(self.checkpoint)
 
@@ -52,6 +54,8 @@ class SegmenterPaintSource:
                "input_scale": self.seg.input_scale, "map_size": self.seg.map_size}
         if self.seg.min_score > 0:  # only then, so stores painted before the option keep their hash
             out["min_score"] = self.seg.min_score
+        if self.seg.cross_class_iou < 1:  # likewise
+            out["cross_class_iou"] = self.seg.cross_class_iou
         if self.precision is not None:  # the dtype resolved on this machine ("auto" names what it ran)
             out["precision"] = self.precision
         return out

@@ -30,6 +30,7 @@ def test_presets_load(path):
     ("seeds=[0, 0]", "seeds"),
     ("det3d.processes=0", "det3d.processes"),
     ("paint.seg_precision=fp16", "paint.seg_precision"),
+    ("paint.seg_cross_class_iou=0", "paint.seg_cross_class_iou"),
 ])
 def test_bad_recipes_name_the_key(override, key):
     with pytest.raises(ConfigError) as e:
@@ -89,14 +90,18 @@ def test_eval_train_adds_the_training_split_evaluation_to_the_detector_runs_only
     assert seen[1][i + 1] == "synthetic_train"
 
 
-def test_seg_precision_reaches_the_painting_command_and_the_segmenter_stores_keys_only(tmp_path, monkeypatch):
-    """paint.seg_precision: unset, the paint stages' keys are those of earlier runs; set, it changes the
-    segmenter-painted stores' keys and what follows them (their detectors), and reaches paint_dataset.py."""
+@pytest.mark.parametrize("override,flag,value", [("paint.seg_precision=bf16", "--seg-precision", "bf16"),
+                                                 ("paint.seg_cross_class_iou=0.5", "--seg-cross-class-iou", "0.5")])
+def test_segmenter_paint_options_reach_the_painting_command_and_the_segmenter_stores_keys_only(
+        tmp_path, monkeypatch, override, flag, value):
+    """paint.seg_precision, paint.seg_cross_class_iou: unset, the paint stages' keys are those of earlier runs;
+    set, they change the segmenter-painted stores' keys and what follows them (their detectors), and reach
+    paint_dataset.py."""
     import experiment.recipe as recipe_mod
 
     def stages(overrides):
         return {s.name: s for s in Recipe(load_experiment("configs/experiment/tiny.yaml", overrides), tmp_path / "r").stages()}
-    off, on = stages([]), stages(["paint.seg_precision=bf16"])
+    off, on = stages([]), stages([override])
     changed = {n for n in off if off[n].key_hash != on[n].key_hash}
     seg_paint = {n for n in off if n.startswith("paint ") and n != "paint oracle"}
     assert seg_paint and seg_paint <= changed
@@ -108,6 +113,6 @@ def test_seg_precision_reaches_the_painting_command_and_the_segmenter_stores_key
     name = sorted(seg_paint)[0]
     for s in (off[name], on[name]):
         s.run(tmp_path / "f", False)
-    assert not any("--seg-precision" in cmd for cmd in seen[:2])
+    assert not any(flag in cmd for cmd in seen[:2])
     cmd = seen[2]
-    assert cmd[cmd.index("--seg-precision") + 1] == "bf16"
+    assert cmd[cmd.index(flag) + 1] == value

@@ -29,7 +29,8 @@ def test_seg_checkpoint_paints_a_store(tiny_world_root, tmp_path, capsys):
     save_segmenter(ckpt, build_model(cfg), cfg)
     out = tmp_path / "store"
     rc = load_script("paint_dataset").main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT, "--seg", str(ckpt),
-                         "--seg-input-scale", "0.25", "--shard", "0/3", "--out", str(out), "--quiet"])
+                         "--seg-input-scale", "0.25", "--seg-cross-class-iou", "0.6", "--shard", "0/3", "--out", str(out),
+                         "--quiet"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert summary["painted"] == 1                     # shard 0 of 3: the first of the 3 val samples
@@ -37,6 +38,7 @@ def test_seg_checkpoint_paints_a_store(tiny_world_root, tmp_path, capsys):
     assert len(store.tokens) == 1 and len(store.missing) == 2
     src = store.manifest["source"]
     assert src["kind"] == "seg2d" and len(src["checkpoint_sha256"]) == 64 and src["input_scale"] == 0.25
+    assert src["cross_class_iou"] == 0.6  # the flag reaches the source, and the store's identity
     pts = store.load(store.tokens[0])
     seen = pts[:, 5:].sum(axis=1) > 0
     assert seen.mean() > 0.5
@@ -81,6 +83,8 @@ def test_segmenter_paint_source_is_painting_s_score_source(tiny_world_root, tmp_
     every, confident = SegmenterPaintSource(ckpt), SegmenterPaintSource(ckpt, min_score=0.5)
     assert isinstance(every, ScoreSource)
     assert "min_score" not in every.describe() and confident.describe()["min_score"] == 0.5
+    assert "cross_class_iou" not in every.describe()
+    assert SegmenterPaintSource(ckpt, cross_class_iou=0.5).describe()["cross_class_iou"] == 0.5
     assert every.describe()["input_scale"] == 0.25
     maps = every.score_maps(sample)
     assert list(maps) == list(sample.cameras)

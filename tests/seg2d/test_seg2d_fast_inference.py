@@ -115,6 +115,23 @@ def test_score_source_threshold_drops_faint_instances():
         SegmenterScoreSource(model, min_score=1.5)
 
 
+def test_score_source_cross_class_suppression_selects_from_the_full_prediction():
+    from seg2d.fcos_postprocess import cross_class_keep
+
+    model = tiny_model("lwsis", ("fcos.score_thresh=0.0", "fcos.max_detections=50"))
+    images = [np.random.default_rng(2).integers(0, 256, (64, 96, 3), dtype=np.uint8)]
+    raw = predict(model, images)[0]
+    keep = cross_class_keep(raw.detections, 0.3)
+    assert 0 < int(keep.sum()) < len(keep)  # the untrained model's overlapping boxes of other classes go
+    got = predict(model, images, cross_class_iou=0.3)[0]
+    torch.testing.assert_close(got.detections.scores, raw.detections.scores[keep])
+    torch.testing.assert_close(got.mask_probs, raw.mask_probs[keep])
+    kept = SegmenterScoreSource(model, cross_class_iou=0.3).instances(images)[0]
+    torch.testing.assert_close(kept.scores, raw.detections.scores[keep])
+    with pytest.raises(ValueError, match="cross_class_iou"):
+        SegmenterScoreSource(model, cross_class_iou=0.0)
+
+
 def test_model_resolution_maps_cover_the_image_like_the_full_maps():
     """map_size="model": maps at the model input's size that agree with the full-resolution maps where both
     sample the same point of the cell grid (the map pixel centres)."""

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from seg2d.fcos_losses import giou_loss, sigmoid_focal_loss
-from seg2d.fcos_postprocess import batched_nms, box_iou, nms
+from seg2d.fcos_postprocess import Detections, batched_nms, box_iou, cross_class_keep, nms
 from seg2d.fcos_targets import assign_targets, centerness_targets, level_size_ranges, make_locations
 
 
@@ -122,6 +122,39 @@ def test_batched_nms_keeps_overlapping_boxes_of_different_classes():
     boxes = torch.tensor([[0, 0, 10, 10], [1, 1, 10, 10], [0, 0, 10, 10]], dtype=torch.float32)
     scores = torch.tensor([0.9, 0.8, 0.7])
     assert sorted(batched_nms(boxes, scores, torch.tensor([0, 0, 1]), 0.5).tolist()) == [0, 2]
+
+
+def _detections(boxes, scores, classes) -> Detections:
+    n = len(scores)
+    return Detections(torch.tensor(boxes, dtype=torch.float32), torch.tensor(scores, dtype=torch.float32),
+                      torch.tensor(classes), torch.zeros(n, 2), torch.zeros(n, dtype=torch.long), torch.zeros(n, 3))
+
+
+def test_cross_class_suppression_keeps_the_higher_scoring_class_of_one_object():
+    # a truck (class 1) also detected, lower, as a trailer (class 3), and a car (class 0) elsewhere
+    dets = _detections([[0, 0, 40, 20], [2, 0, 40, 21], [60, 60, 70, 70]], [0.3, 0.25, 0.5], [1, 3, 0])
+    assert cross_class_keep(dets, 0.5).tolist() == [True, False, True]
+    assert cross_class_keep(dets, 1.0).all() and cross_class_keep(dets, 0.95).tolist() == [True, True, True]
+    kept = dets.select(cross_class_keep(dets, 0.5))
+    assert kept.classes.tolist() == [1, 0]  # the detections' order is kept
+
+
+def test_cross_class_suppression_is_class_agnostic_nms_and_commutes_with_a_score_threshold():
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        xy = rng.uniform(0, 100, (40, 2))
+        boxes = np.concatenate([xy, xy + rng.uniform(5, 40, (40, 2))], 1)
+        scores, classes = rng.permutation(40) / 40, rng.integers(0, 10, 40)
+        dets = _detections(boxes, scores, classes)
+        keep = cross_class_keep(dets, 0.5)
+        assert sorted(keep.nonzero()[:, 0].tolist()) == sorted(_greedy_nms_reference(boxes.astype(np.float32),
+                                                                                     scores.astype(np.float32), 0.5))
+        # a threshold first, then suppression: the same set as suppression, then the threshold
+        high = dets.scores >= 0.5
+        after = high.clone()
+        after[high] = cross_class_keep(dets.select(high), 0.5)
+        assert torch.equal(after, keep & high)
+    assert len(cross_class_keep(_detections(np.zeros((0, 4)), [], []), 0.5)) == 0
 
 
 def test_decoding_turns_ltrb_in_strides_into_boxes_and_scores():

@@ -1,4 +1,5 @@
-"""scripts/seg2d_paint_threshold.py: painting's min_score against the 3D boxes, on the tiny world's val scene."""
+"""scripts/seg2d_paint_threshold.py: painting's min_score and cross-class suppression against the 3D boxes, on
+the tiny world's val scene."""
 from __future__ import annotations
 
 import json
@@ -19,13 +20,14 @@ def test_counts_per_threshold_obey_the_score_rule(seg2d_tiny_world, tmp_path, ca
     save_segmenter(tmp_path / "seg.pt", tiny_model("lwsis", ACCEPTING), tiny_config("lwsis", ACCEPTING), {})
     rc = load_script("seg2d_paint_threshold").main([
         "--ckpt", str(tmp_path / "seg.pt"), "--data", str(seg2d_tiny_world), "--version", VERSION,
-        "--split", VAL_SPLIT, "--thresholds", "0.0", "0.05", "1.1", "--out", str(tmp_path / "out"), "--threads", "1"])
+        "--split", VAL_SPLIT, "--thresholds", "0.0", "0.05", "1.1", "--cross-class-ious", "1.0", "0.3", "--out", str(tmp_path / "out"), "--threads", "1"])
     assert rc == 0
     doc = json.loads((tmp_path / "out" / "paint_threshold.json").read_text())
     assert doc["samples"] == 3 and doc["split"] == VAL_SPLIT and (tmp_path / "out" / "paint_threshold.png").is_file()
     assert "**best balance**" in capsys.readouterr().out
     for occ in ("occlusion off", "occlusion on"):
-        rows = sorted((r for r in doc["rows"] if r["occlusion"] == occ), key=lambda r: r["min_score"])
+        rows = sorted((r for r in doc["rows"] if r["occlusion"] == occ and r["cross_class_iou"] == 1.0),
+                      key=lambda r: r["min_score"])
         assert [r["min_score"] for r in rows] == [0.0, 0.05, 1.1]
         # which points a camera sees does not depend on the scores
         assert len({(r["bg_seen"], r["fg_seen"]) for r in rows}) == 1 and rows[0]["bg_seen"] > 0
@@ -34,8 +36,20 @@ def test_counts_per_threshold_obey_the_score_rule(seg2d_tiny_world, tmp_path, ca
         assert rows[0]["bg_fg"] > 0 and rows[0]["fg_right"] > 0          # the confident masks paint
         assert rows[2]["bg_fg"] == 0 and rows[2]["fg_right"] == 0         # no score reaches 1.1: all background
         assert rows[2]["bg_bleed"] == 0.0 and rows[2]["balanced"] == 50.0
+        assert rows[2]["fg_own_score"] == 0.0 and abs(rows[2]["bg_score"] - 100.0) < 1e-6  # background only
         r = rows[0]
         assert abs(r["bg_bleed"] - 100 * r["bg_fg"] / r["bg_seen"]) < 1e-9
         assert abs(r["balanced"] - (r["fg_recall"] + 100 - r["bg_bleed"]) / 2) < 1e-9
+        assert r["fg_right"] + r["fg_other"] <= r["fg_seen"] and r["fg_other"] > 0  # many classes overlap here
+        assert 0 < r["fg_own_score"] < 100
+        # fewer instances leave less foreground mass, so the background score can only grow with t
+        assert rows[0]["bg_score"] <= rows[1]["bg_score"] + 1e-9 <= rows[2]["bg_score"] + 2e-9
+        # suppression also only removes instances: never more background painted foreground, same points seen
+        sup = {x["min_score"]: x for x in doc["rows"] if x["occlusion"] == occ and x["cross_class_iou"] == 0.3}
+        for r in rows:
+            s = sup[r["min_score"]]
+            assert (s["bg_seen"], s["fg_seen"]) == (r["bg_seen"], r["fg_seen"]) and s["bg_fg"] <= r["bg_fg"]
+        assert sup[0.0]["bg_fg"] < rows[0]["bg_fg"]  # and here it removes some
     # painting nothing (balance 50%) beats painting everything foreground (bleed 100%)
-    assert doc["best_balance"] == {"occlusion off": 1.1, "occlusion on": 1.1}
+    assert doc["best_balance"]["occlusion off"]["min_score"] == 1.1
+    assert doc["best_balance"]["occlusion on"]["min_score"] == 1.1
