@@ -14,7 +14,8 @@ sees; no masks): ``bg_bleed`` (seen points outside every box painted a class), `
 points painted their box's class) and their balance ``(fg_recall + 1 - bg_bleed) / 2``, which picks (t, u).
 Reported beside them: ``fg_other`` (seen object points painted another object class: the confusion
 cross-class suppression targets), and the soft scores the detector reads, ``fg_own_score`` (mean score of
-the box's class on seen object points) and ``bg_score`` (mean background score on seen background points).
+the box's class on seen object points), ``bg_score`` (mean background score on seen background points) and
+their mean ``soft_balanced``.
 Writes OUT/paint_threshold.json and a plot OUT/paint_threshold.png; prints the table.
 
 On the validation split it only reports (the bleed of a final model, docs/RESULTS.md): the table then marks
@@ -28,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-COUNTS = ("bg_seen", "bg_fg", "fg_seen", "fg_right", "fg_other")
+COUNTS = ("bg_seen", "bg_fg", "fg_seen", "fg_right", "fg_other_class")
 SUMS = ("fg_own_score_sum", "bg_score_sum")
 
 
@@ -50,7 +51,8 @@ def _rates(c: np.ndarray) -> dict[str, float]:
     bleed, recall = c[1] / max(c[0], 1), c[3] / max(c[2], 1)
     return {"bg_bleed": 100 * bleed, "fg_recall": 100 * recall, "balanced": 100 * (recall + 1 - bleed) / 2,
             "fg_other": 100 * c[4] / max(c[2], 1), "fg_own_score": 100 * c[5] / max(c[2], 1),
-            "bg_score": 100 * c[6] / max(c[0], 1)}
+            "bg_score": 100 * c[6] / max(c[0], 1),
+            "soft_balanced": 50 * (c[5] / max(c[2], 1) + c[6] / max(c[0], 1))}
 
 
 def main(argv=None) -> int:
@@ -107,13 +109,13 @@ def main(argv=None) -> int:
     best = {occ: max((r for r in rows if r["occlusion"] == occ), key=lambda r: r["balanced"]) for occ in configs}
     best = {occ: {"min_score": r["min_score"], "cross_class_iou": r["cross_class_iou"]} for occ, r in best.items()}
     print("| occlusion | min_score | cross_class_iou | bg_bleed % | fg_recall % | balanced % | fg_other % | "
-          "fg_own_score % | bg_score % |\n|---|---|---|---|---|---|---|---|---|")
+          "fg_own_score % | bg_score % | soft_balanced % |\n|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         pick = {"min_score": r["min_score"], "cross_class_iou": r["cross_class_iou"]}
         mark = " **best balance**" if best[r["occlusion"]] == pick else ""
         print(f"| {r['occlusion']} | {r['min_score']:.2f}{mark} | {r['cross_class_iou']:.2f} | {r['bg_bleed']:.1f} | "
               f"{r['fg_recall']:.1f} | {r['balanced']:.1f} | {r['fg_other']:.1f} | {r['fg_own_score']:.1f} | "
-              f"{r['bg_score']:.1f} |")
+              f"{r['bg_score']:.1f} | {r['soft_balanced']:.1f} |")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "paint_threshold.json", {

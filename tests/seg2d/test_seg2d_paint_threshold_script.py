@@ -40,8 +40,10 @@ def test_counts_per_threshold_obey_the_score_rule(seg2d_tiny_world, tmp_path, ca
         r = rows[0]
         assert abs(r["bg_bleed"] - 100 * r["bg_fg"] / r["bg_seen"]) < 1e-9
         assert abs(r["balanced"] - (r["fg_recall"] + 100 - r["bg_bleed"]) / 2) < 1e-9
-        assert r["fg_right"] + r["fg_other"] <= r["fg_seen"] and r["fg_other"] > 0  # many classes overlap here
+        assert r["fg_right"] + r["fg_other_class"] <= r["fg_seen"] and r["fg_other_class"] > 0  # classes overlap here
+        assert abs(r["fg_other"] - 100 * r["fg_other_class"] / r["fg_seen"]) < 1e-9
         assert 0 < r["fg_own_score"] < 100
+        assert abs(r["soft_balanced"] - (r["fg_own_score"] + r["bg_score"]) / 2) < 1e-9
         # fewer instances leave less foreground mass, so the background score can only grow with t
         assert rows[0]["bg_score"] <= rows[1]["bg_score"] + 1e-9 <= rows[2]["bg_score"] + 2e-9
         # suppression also only removes instances: never more background painted foreground, same points seen
