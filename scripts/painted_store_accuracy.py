@@ -4,7 +4,9 @@ r"""How a painted store paints the keyframe LiDAR points, against the ground-tru
     .venv/bin/python scripts/painted_store_accuracy.py --store runs/benchmark/painted/lwsis_s0/synthetic_val \
         --data runs/benchmark/world --version v1.0-synthetic --split synthetic_val
 
-Pools every keyframe point (time lag 0) of every sample: ``bg_bleed`` is the share of the seen points
+Pools every keyframe point (time lag 0) of every sample of ``--split`` (the split's samples only, so a store of
+the training split can be scored on held-out training scenes with a split file; a sample the store lacks is
+an error naming it): ``bg_bleed`` is the share of the seen points
 outside every GT 3D box whose top score is a foreground class (a road painted "car" shows up here);
 ``fg_recall`` / ``fg_precision`` are the object points' (painting.metrics); ``per_class`` splits them by
 class: ``recall`` over the seen points inside that class's boxes, ``precision`` over the seen points painted
@@ -33,6 +35,7 @@ def main(argv=None) -> int:
     from painting.store import PaintedStore
     from scenes import NuScenesReader
     from scenes.classes import DETECTION_CLASSES
+    from scenes.errors import DataError
     from scenes.layout import RAW_FIELDS
 
     store = PaintedStore(args.store)
@@ -41,7 +44,11 @@ def main(argv=None) -> int:
     k = len(DETECTION_CLASSES) + 1                     # channel 0 is background (docs/CONVENTIONS.md)
     confusion = np.zeros((k, k), np.int64)              # [box channel, top-scoring channel] of the seen points
     samples = 0
-    for token in store.tokens:
+    lacking = [t for t in reader.sample_tokens if t not in store]
+    if lacking:
+        raise DataError(args.store, "--split", f"the store lacks {len(lacking)} of the {len(reader)} samples of "
+                        f"split {args.split!r} (first: {lacking[0]})")
+    for token in reader.sample_tokens:
         painted = store.load(token)
         painted = painted[painted[:, lag] == 0]  # keyframe points: the boxes hold at their time
         boxes = reader.load(reader.index.sample_lookup[token], with_points=False).boxes

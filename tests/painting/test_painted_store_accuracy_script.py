@@ -62,3 +62,26 @@ def test_bleed_and_recall_pool_the_keyframe_points(tiny_world_root, tmp_path, ca
     for i, c in enumerate(DETECTION_CLASSES, start=1):
         assert conf[i].sum() == pc[c]["seen"] and conf[:, i].sum() == pc[c]["painted"]
         assert conf[i, i] == round(pc[c]["recall"] * pc[c]["seen"] / 100.0) if pc[c]["seen"] else conf[i, i] == 0
+
+
+def test_only_the_split_s_samples_are_pooled_and_a_store_lacking_one_is_named(tiny_world_root, tmp_path, capsys):
+    """A store painted over both scenes (a split file), scored on the val split, pools the val samples alone,
+    and equals a val-only store's numbers; scored on a split it does not cover, the error names the store."""
+    import pytest
+    from scenes import NuScenesReader
+    from scenes.errors import DataError
+
+    both = tmp_path / "both.json"
+    both.write_text(json.dumps(NuScenesReader(tiny_world_root, VERSION, "synthetic_train").index.scene_names))
+    script = load_script("painted_store_accuracy")
+    outs = {}
+    for name, split in (("both", str(both)), ("val", VAL_SPLIT)):
+        spec = DatasetSpec(str(tiny_world_root), VERSION, split, nsweeps=1)
+        run_job(PaintJob(spec, str(tmp_path / name), PaintConfig(),
+                         functools.partial(OracleSource, str(tiny_world_root), VERSION), progress=False))
+        assert script.main(["--store", str(tmp_path / name), "--data", str(tiny_world_root), "--split", VAL_SPLIT]) == 0
+        outs[name] = json.loads(capsys.readouterr().out)
+    assert len(PaintedStore(tmp_path / "both").tokens) == 6 and outs["both"]["samples"] == 3
+    assert {k: v for k, v in outs["both"].items() if k != "store"} == {k: v for k, v in outs["val"].items() if k != "store"}
+    with pytest.raises(DataError, match="lacks 3 of the 3 samples"):
+        script.main(["--store", str(tmp_path / "val"), "--data", str(tiny_world_root), "--split", "synthetic_train"])
