@@ -33,14 +33,20 @@ def nms(boxes: torch.Tensor, scores: torch.Tensor, iou_thresh: float) -> torch.T
         return torch.zeros(0, dtype=torch.long, device=boxes.device)
     order = scores.argsort(descending=True)
     b = boxes[order]
-    overlap = torch.triu(box_iou(b, b) > iou_thresh, diagonal=1).to(torch.float32)  # [j, i]: j ranks above i
-    keep = torch.ones(len(b), dtype=torch.bool, device=b.device)
-    for _ in range(len(b)):
+    return order[_greedy_keep(torch.triu(box_iou(b, b) > iou_thresh, diagonal=1))]
+
+
+def _greedy_keep(suppress: torch.Tensor) -> torch.Tensor:
+    """[N] bool kept by greedy suppression over score-ordered boxes; ``suppress[j, i]`` (upper triangular):
+    box j, ranked above i, suppresses it if kept (see :func:`nms`)."""
+    overlap = suppress.to(torch.float32)
+    keep = torch.ones(len(overlap), dtype=torch.bool, device=overlap.device)
+    for _ in range(len(overlap)):
         new_keep = (keep.to(torch.float32) @ overlap) == 0
         if torch.equal(new_keep, keep):
             break
         keep = new_keep
-    return order[keep]
+    return keep
 
 
 def batched_nms(boxes: torch.Tensor, scores: torch.Tensor, classes: torch.Tensor, iou_thresh: float) -> torch.Tensor:
@@ -76,18 +82,23 @@ class Detections:
 
 
 def cross_class_keep(dets: Detections, iou_thresh: float) -> torch.Tensor:
-    """[N] bool: the detections class-agnostic greedy NMS keeps at ``iou_thresh`` (>= 1: all of them).
+    """[N] bool: the detections greedy suppression across classes keeps at ``iou_thresh`` (>= 1: all of them).
 
     Decoding's NMS is class-aware, so one object can come out as two detections of different classes (a
     truck also detected as a trailer). For painting that puts a second class's score on the object's points;
-    this keeps only the higher-scoring of two detections whose boxes overlap by more than ``iou_thresh``.
-    Applied after a score threshold it gives the same set as before it (a detection is only ever suppressed
-    by a higher-scoring one).
+    this drops a detection when a kept, higher-scoring detection of another class overlaps its box by more
+    than ``iou_thresh``. Detections of one class never suppress each other here (decoding's NMS did that at
+    its own threshold: crowds of one class stay). Applied after a score threshold it gives the same set as
+    before it (a detection is only ever suppressed by a higher-scoring one).
     """
-    keep = torch.zeros(len(dets.scores), dtype=torch.bool, device=dets.scores.device)
-    if iou_thresh >= 1.0:
-        return keep.fill_(True)
-    keep[nms(dets.boxes, dets.scores, iou_thresh)] = True
+    n = len(dets.scores)
+    keep = torch.ones(n, dtype=torch.bool, device=dets.scores.device)
+    if iou_thresh >= 1.0 or n == 0:
+        return keep
+    order = dets.scores.argsort(descending=True)
+    b, c = dets.boxes[order], dets.classes[order]
+    suppress = (box_iou(b, b) > iou_thresh) & (c[:, None] != c[None, :])  # [j, i]
+    keep[order] = _greedy_keep(torch.triu(suppress, diagonal=1))
     return keep
 
 

@@ -139,22 +139,40 @@ def test_cross_class_suppression_keeps_the_higher_scoring_class_of_one_object():
     assert kept.classes.tolist() == [1, 0]  # the detections' order is kept
 
 
-def test_cross_class_suppression_is_class_agnostic_nms_and_commutes_with_a_score_threshold():
+def _greedy_cross_class_reference(boxes, scores, classes, thr):
+    """Kept indices by the textbook loop: in score order, keep a box unless a kept one of another class
+    overlaps it by more than thr."""
+    kept = []
+    for i in np.argsort(-scores, kind="stable"):
+        ious = box_iou(torch.tensor(boxes[i : i + 1]), torch.tensor(boxes[kept])).numpy()[0] if kept else []
+        if not any(v > thr and classes[j] != classes[i] for j, v in zip(kept, ious)):
+            kept.append(int(i))
+    return sorted(kept)
+
+
+def test_cross_class_suppression_matches_the_greedy_loop_and_commutes_with_a_score_threshold():
     rng = np.random.default_rng(4)
     for _ in range(5):
         xy = rng.uniform(0, 100, (40, 2))
-        boxes = np.concatenate([xy, xy + rng.uniform(5, 40, (40, 2))], 1)
-        scores, classes = rng.permutation(40) / 40, rng.integers(0, 10, 40)
+        boxes = np.concatenate([xy, xy + rng.uniform(5, 40, (40, 2))], 1).astype(np.float32)
+        scores, classes = (rng.permutation(40) / 40).astype(np.float32), rng.integers(0, 3, 40)
         dets = _detections(boxes, scores, classes)
-        keep = cross_class_keep(dets, 0.5)
-        assert sorted(keep.nonzero()[:, 0].tolist()) == sorted(_greedy_nms_reference(boxes.astype(np.float32),
-                                                                                     scores.astype(np.float32), 0.5))
+        keep = cross_class_keep(dets, 0.3)
+        assert sorted(keep.nonzero()[:, 0].tolist()) == _greedy_cross_class_reference(boxes, scores, classes, 0.3)
+        assert 0 < int(keep.sum()) < 40
         # a threshold first, then suppression: the same set as suppression, then the threshold
         high = dets.scores >= 0.5
         after = high.clone()
-        after[high] = cross_class_keep(dets.select(high), 0.5)
+        after[high] = cross_class_keep(dets.select(high), 0.3)
         assert torch.equal(after, keep & high)
     assert len(cross_class_keep(_detections(np.zeros((0, 4)), [], []), 0.5)) == 0
+
+
+def test_cross_class_suppression_never_drops_a_box_for_one_of_its_own_class():
+    # a crowd: two pedestrians whose boxes overlap by IoU 0.5 (class-aware NMS at 0.6 kept both)
+    dets = _detections([[0, 0, 10, 30], [3.33, 0, 13.33, 30]], [0.9, 0.8], [5, 5])
+    assert box_iou(dets.boxes[:1], dets.boxes[1:]).item() > 0.45
+    assert cross_class_keep(dets, 0.2).all()
 
 
 def test_decoding_turns_ltrb_in_strides_into_boxes_and_scores():
