@@ -139,30 +139,30 @@ def _filtered(raw, t: float, u: float):
 
 
 def _plot(rows: list[dict], split: str, png: Path) -> None:
-    """Per occlusion setting, the rates against min_score: one line style per cross-class IoU."""
+    """One panel per rate, against min_score (or, when several were swept, the cross-class IoU, 1 = off):
+    a colour per value of the other knob, occlusion off solid and on dashed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    occs = ("occlusion off", "occlusion on")
-    ious = sorted({r["cross_class_iou"] for r in rows}, reverse=True)
-    styles = ("-", "--", ":", "-.")
-    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharey=True)
-    for ax, occ in zip(axes, occs):
-        for u, style in zip(ious, styles * len(ious)):
-            rs = [r for r in rows if r["occlusion"] == occ and r["cross_class_iou"] == u]
-            ts = [r["min_score"] for r in rs]
-            tag = "off" if u >= 1 else f"{u:g}"
-            for key, colour in (("bg_bleed", "tab:red"), ("fg_recall", "tab:green"), ("balanced", "tab:blue"),
-                                ("fg_other", "tab:orange")):
-                ax.plot(ts, [r[key] for r in rs], style, color=colour, label=f"{key}, cross-class {tag}")
-        ax.set_xlabel("painting min_score"), ax.set_title(f"{split}, {occ}: keyframe points vs GT 3D boxes",
-                                                          fontsize=9)
-    axes[0].set_ylabel("% of seen points")
-    axes[1].legend(fontsize=6, ncol=2)
+    by_iou = len({r["cross_class_iou"] for r in rows}) > 1
+    x_key, group_key = ("cross_class_iou", "min_score") if by_iou else ("min_score", "cross_class_iou")
+    metrics = ("balanced", "soft_balanced", "fg_recall", "bg_bleed", "fg_other")
+    groups = sorted({r[group_key] for r in rows})
+    fig, axes = plt.subplots(1, len(metrics), figsize=(3.2 * len(metrics), 3.2))
+    for ax, key in zip(axes, metrics):
+        for g, colour in zip(groups, plt.cm.viridis(np.linspace(0, 0.85, len(groups)))):
+            for occ, style in (("occlusion off", "-"), ("occlusion on", "--")):
+                rs = sorted((r for r in rows if r["occlusion"] == occ and r[group_key] == g), key=lambda r: r[x_key])
+                ax.plot([r[x_key] for r in rs], [r[key] for r in rs], style, color=colour, marker=".",
+                        label=f"{group_key} {g:g}, {occ}")
+        ax.set_title(f"{key} %", fontsize=9)
+        ax.set_xlabel(x_key + (" (1: off)" if by_iou else ""), fontsize=8)
+    axes[0].legend(fontsize=6)
+    fig.suptitle(f"{split}: keyframe points vs GT 3D boxes", fontsize=9)
     fig.tight_layout()
-    fig.savefig(png, dpi=120)
+    fig.savefig(png, dpi=110)
     plt.close(fig)
 
 
