@@ -73,7 +73,8 @@ def main(argv=None) -> int:
                     "schedule's rows making way for a new one's); alone, only that")
     ap.add_argument("--val-split", default="synthetic_val")
     ap.add_argument("--train-split", default="synthetic_train", help="the training split whose mAP is reported")
-    ap.add_argument("--note", default="", help="what the world's rows are (kept when not given)")
+    ap.add_argument("--note", default="", help="what the world's rows are (with --experiment it replaces the recipe's "
+                                               "own note; from --row runs the block's old note is kept when not given)")
     ap.add_argument("--out", default=str(REPO / "docs" / "results" / "benchmark.json"))
     ap.add_argument("--markdown", action="store_true", help="print the world's Table 3 and per-seed gains")
     ap.add_argument("--figure", help="draw the world's per-class AP bars (mean ± std over each row's seeds) to this PNG")
@@ -89,6 +90,8 @@ def main(argv=None) -> int:
                 return 0
         if args.experiment:
             entry = shown_runs(read_json(Path(args.experiment) / "benchmark_world.json", "experiment's benchmark entry"))
+            if args.note:  # the recipe writes its own generic note; a given one says what this run was
+                entry = {**entry, "note": args.note}
         else:
             entry = entry_from_runs(args)
         merged = merge_world(doc, entry, commit, args.block)   # checks the merged world (raw row present)

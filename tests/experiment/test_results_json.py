@@ -156,6 +156,22 @@ def test_publish_script_writes_the_layout_from_run_folders(tmp_path, capsys):
     assert script.main(["--world-seed", "5", "--row", "lwsis", str(lw), "--out", str(out)]) == 2
 
 
+def test_publishing_an_experiment_folder_takes_a_given_note_over_the_recipe_s(tmp_path, capsys):
+    raw = _det_run(tmp_path / "det3d" / "raw_s0", 0, 0.48)
+    exp = tmp_path / "exp"
+    exp.mkdir()
+    recipe_note = "experiment 'benchmark' (scripts/run_experiment.py), ..."
+    (exp / "benchmark_world.json").write_text(json.dumps(world_entry("benchmark", 0, {"raw": benchmark_row("raw", [raw], "synthetic_val")},
+                                                                     recipe_note)))
+    out, script = tmp_path / "benchmark.json", load_script("publish_benchmark")
+    assert script.main(["--experiment", str(exp), "--block", "world_seed_0_preset", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["worlds"]["world_seed_0_preset"]["note"] == recipe_note
+    assert script.main(["--experiment", str(exp), "--block", "world_seed_0_preset", "--out", str(out),
+                        "--note", "the preset's own run, seeds 0 and 1"]) == 0
+    w = json.loads(out.read_text())["worlds"]["world_seed_0_preset"]
+    assert w["note"] == "the preset's own run, seeds 0 and 1" and w["rows"]["raw"]["seeds"] == [0]
+
+
 def test_rows_of_different_detector_schedules_never_share_a_world_block(tmp_path, capsys):
     """A gain is only painting's between detectors trained alike: a row mixing schedules is refused, and so
     is a world holding rows of two schedules; --block keeps an older schedule's rows beside the current."""
