@@ -163,7 +163,8 @@ def test_publishing_an_experiment_folder_takes_a_given_note_over_the_recipe_s(tm
     recipe_note = "experiment 'benchmark' (scripts/run_experiment.py), ..."
     (exp / "benchmark_world.json").write_text(json.dumps(world_entry("benchmark", 0, {"raw": benchmark_row("raw", [raw], "synthetic_val")},
                                                                      recipe_note)))
-    out, script = tmp_path / "benchmark.json", load_script("publish_benchmark")
+    out = tmp_path / "benchmark.json"
+    script = load_script("publish_benchmark")
     assert script.main(["--experiment", str(exp), "--block", "world_seed_0_preset", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["worlds"]["world_seed_0_preset"]["note"] == recipe_note
     assert script.main(["--experiment", str(exp), "--block", "world_seed_0_preset", "--out", str(out),
