@@ -23,6 +23,9 @@ paint:
   # Paint only segmenter instances scoring >= 0.2: chosen on held-out training scenes 10-11 against the 3D
   # boxes, no masks (scripts/seg2d_paint_threshold.py, docs/BENCHMARKS.md "painting threshold").
   seg_min_score: 0.2
+  # No cross-class suppression (1.0: off). On held-out scenes 10-11 it cost the detector 1.4 mAP at IoU 0.4
+  # (docs/BENCHMARKS.md, "Cross-class suppression before painting").
+  seg_cross_class_iou: 1.0
 det3d:
   raw: configs/det3d/synthetic_raw.yaml
   painted: configs/det3d/synthetic_painted.yaml
