@@ -43,7 +43,6 @@ def main(argv=None) -> int:
     lag = RAW_FIELDS.index("time_lag")
     k = len(DETECTION_CLASSES) + 1                     # channel 0 is background (docs/CONVENTIONS.md)
     confusion = np.zeros((k, k), np.int64)              # [box channel, top-scoring channel] of the seen points
-    samples = 0
     lacking = [t for t in reader.sample_tokens if t not in store]
     if lacking:
         raise DataError(args.store, "--split", f"the store lacks {len(lacking)} of the {len(reader)} samples of "
@@ -55,7 +54,7 @@ def main(argv=None) -> int:
         gt, _ = gt_channels(painted, boxes)
         seen, pred = seen_and_argmax(painted)
         confusion += np.bincount(gt[seen].astype(np.int64) * k + pred[seen], minlength=k * k).reshape(k, k)
-        samples += 1
+    samples = len(reader.sample_tokens)
     # every pooled count is a sum over the confusion matrix (a right point is on the diagonal of the classes)
     right = np.diag(confusion)
     counts = {"bg_seen": int(confusion[0].sum()), "bg_painted_fg": int(confusion[0, 1:].sum()),

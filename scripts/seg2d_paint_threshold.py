@@ -127,15 +127,13 @@ def main(argv=None) -> int:
 
 
 def _filtered(raw, t: float, u: float):
-    """``raw`` keeping the detections scoring >= t and, below u = 1, those cross-class suppression at IoU u
-    keeps: the prediction the model returns with min_score=t, cross_class_iou=u (masks are per detection)."""
-    from seg2d.fcos_postprocess import cross_class_keep
+    """The prediction the model returns with min_score=t, cross_class_iou=u, selected from the unfiltered
+    ``raw`` (masks are per detection)."""
+    from seg2d.fcos_postprocess import painting_keep
     from seg2d.model import RawPrediction
 
-    keep = raw.detections.scores >= t
-    dets, probs = raw.detections.select(keep), raw.mask_probs[keep]
-    keep = cross_class_keep(dets, u)
-    return RawPrediction(dets.select(keep), probs[keep], raw.image_size, raw.mask_stride)
+    keep = painting_keep(raw.detections, t, u)
+    return RawPrediction(raw.detections.select(keep), raw.mask_probs[keep], raw.image_size, raw.mask_stride)
 
 
 def _plot(rows: list[dict], split: str, png: Path) -> None:

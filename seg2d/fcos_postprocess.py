@@ -8,7 +8,7 @@ import torch
 
 from .fcos import FCOSOutputs
 
-__all__ = ["Detections", "batched_nms", "box_iou", "cross_class_keep", "decode_detections", "nms"]
+__all__ = ["Detections", "batched_nms", "box_iou", "cross_class_keep", "decode_detections", "nms", "painting_keep"]
 
 
 def box_iou(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
@@ -99,6 +99,16 @@ def cross_class_keep(dets: Detections, iou_thresh: float) -> torch.Tensor:
     b, c = dets.boxes[order], dets.classes[order]
     suppress = (box_iou(b, b) > iou_thresh) & (c[:, None] != c[None, :])  # [j, i]
     keep[order] = _greedy_keep(torch.triu(suppress, diagonal=1))
+    return keep
+
+
+def painting_keep(dets: Detections, min_score: float = 0.0, cross_class_iou: float = 1.0) -> torch.Tensor:
+    """[N] bool: the detections painting keeps, those scoring >= ``min_score`` that cross-class suppression at
+    ``cross_class_iou`` then keeps (:func:`cross_class_keep`; 1: off). One definition for the model's
+    prediction and for sweeps that filter one unfiltered prediction many ways."""
+    keep = dets.scores >= min_score
+    if cross_class_iou < 1.0:
+        keep[keep.clone()] = cross_class_keep(dets.select(keep), cross_class_iou)
     return keep
 
 

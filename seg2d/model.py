@@ -13,7 +13,7 @@ from .config import Seg2DConfig
 from .dynamic_mask_head import DynamicMaskHead
 from .efficientnet import EfficientNetLite0, load_lite0_weights
 from .fcos import FCOSHead, FCOSOutputs
-from .fcos_postprocess import Detections, cross_class_keep, decode_detections
+from .fcos_postprocess import Detections, decode_detections, painting_keep
 from .fpn import FPN
 from .mask_branch import MaskBranch
 from .mask_losses import WeakMaskLoss
@@ -166,16 +166,14 @@ class LWSISModel(nn.Module):
 
         ``min_score`` drops detections scoring below it after NMS, before their masks are computed (painting
         keeps only confident instances; the kept ones are exactly those of the unfiltered prediction).
-        ``cross_class_iou`` < 1 then also suppresses across classes (``fcos_postprocess.cross_class_keep``).
+        ``cross_class_iou`` < 1 then also suppresses across classes (``fcos_postprocess.painting_keep``).
         Masks are computed per detection, so either filter equals selecting from the unfiltered prediction.
         """
         _, fcos_out, mask_feats = self._features(images, image_sizes)
         dets = decode_detections(fcos_out, image_sizes, self.score_thresh, self.pre_nms_topk, self.nms_thresh,
                                  self.max_detections)
-        if min_score > 0.0:
-            dets = [d.select(d.scores >= min_score) for d in dets]
-        if cross_class_iou < 1.0:
-            dets = [d.select(cross_class_keep(d, cross_class_iou)) for d in dets]
+        if min_score > 0.0 or cross_class_iou < 1.0:
+            dets = [d.select(painting_keep(d, min_score, cross_class_iou)) for d in dets]
         im_inds = torch.cat([torch.full((len(d.scores),), b, dtype=torch.long, device=images.device)
                              for b, d in enumerate(dets)])
         logits = self.mask_head.predict_logits(mask_feats, im_inds, torch.cat([d.locations for d in dets]),
