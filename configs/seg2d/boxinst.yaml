@@ -35,8 +35,10 @@ compute: {precision: fp32, channels_last: true}
 # only the losses. Chosen on the held-out training scenes 10-11 (configs/splits, box AP against the weak
 # boxes and PLA point agreement; no val, no GT masks; docs/BENCHMARKS.md "seg2d learning curve"):
 # lr 3e-4 beat 1e-3 at every snapshot (the pretrained trunk wants the smaller step), and the curve still
-# rose at 2000 iterations; 3000 is what the 15-min-per-variant budget allows on 2 cores. The loss
-# warm-ups keep LWSIS's released ratio (1k of 10k iterations).
+# rose at 2000 iterations. Extended on 2026-12-24 (docs/BENCHMARKS.md, "The learning curve extended"):
+# 3000 -> 4000 added only 0.4 box AP, so 3000 stays; lr 1e-4 scored lower; input scale 0.5 scored higher
+# but paints below the issue's 5 samples/s on the 2-core VM, so 0.4 stays. The loss warm-ups keep LWSIS's
+# released ratio (1k of 10k iterations).
 train:
   iterations: 3000
   batch_size: 2
