@@ -60,6 +60,19 @@ def _half_bits_to_f32(typingctx, h):
     return types.float32(h), codegen
 
 
+@intrinsic
+def _f32_to_half_bits(typingctx, x):
+    """float32 -> its float16 bit pattern (uint16), rounded to nearest even: LLVM's fptrunc to half (one
+    vcvtps2ph with F16C). numpy's float32 -> float16 cast, which the store used before, takes ~11 ns per
+    value on the scores' subnormals (a third of a painted sample's writing)."""
+    if not (isinstance(x, types.Float) and x.bitwidth == 32):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(builder.fptrunc(args[0], ir.HalfType()), ir.IntType(16))
+    return types.uint16(x), codegen
+
+
 def _pointer_intrinsic(dtype):
     """An intrinsic turning an int64 data address into a typed pointer to ``dtype`` elements."""
     ptr_t = types.CPointer(dtype)
@@ -449,6 +462,24 @@ def decode_half_kernel(bits):
     for i in range(bits.shape[0]):
         out[i] = to_f32(bits[i])
     return out
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def encode_store_kernel(painted, bits, words):
+    """float32 [N, RAW + NS] painted points -> a painted store's records as little-endian 16-bit words.
+
+    ``bits`` is ``painted`` viewed as uint32; ``words`` [N, RAW * 2 + NS] uint16 receives each raw float32 as
+    two words (low first), bit for bit, then each score rounded to float16 (nearest even). The inverse of
+    :func:`decode_store_kernel`'s copy; equal to numpy's structured-field encode for every non-NaN value
+    (``painting.reference.reference_encode``; a NaN score stays a NaN).
+    """
+    for i in range(painted.shape[0]):
+        for k in range(RAW):
+            b = bits[i, k]
+            words[i, 2 * k] = np.uint16(b & np.uint32(0xFFFF))
+            words[i, 2 * k + 1] = np.uint16(b >> np.uint32(16))
+        for k in range(NS):
+            words[i, 2 * RAW + k] = _f32_to_half_bits(painted[i, RAW + k])
 
 
 # numpy's float32 sum of a row of NS values, in numpy's own order (pairwise_sum, numpy/_core/src/umath/

@@ -12,6 +12,7 @@ import numpy as np
 
 from painting.config import OcclusionConfig
 from painting.paint import zbuffer_cells
+from painting.store import POINT_DTYPE
 from painting.views import CameraView
 from scenes.layout import NUM_SCORE_CHANNELS, PAINTED_DIMS, RAW_DIMS, SCORES_START
 
@@ -103,6 +104,17 @@ def _occluded(d, fu, fw, view: CameraView, occ: OcclusionConfig) -> np.ndarray:
     pad = np.pad(zb, ((ry, ry), (0, 0)), constant_values=F32(3.0e38))
     zb = np.min([pad[k:k + gh] for k in range(2 * ry + 1)], axis=0).reshape(-1)
     return d > zb[ci] * (F32(1.0) + F32(occ.rel_tol)) + F32(occ.abs_tol)
+
+
+def reference_encode(painted: np.ndarray) -> np.ndarray:
+    """float32 [N, PAINTED_DIMS] painted points -> a store sample's records (``painting.store.POINT_DTYPE``)
+    with numpy: field copies, the scores cast to float16. ``encode_painted``'s records must equal it bit for
+    bit wherever no score is NaN."""
+    rec = np.empty(len(painted), POINT_DTYPE)
+    rec["xyz"], rec["intensity"], rec["time_lag"] = painted[:, :3], painted[:, 3], painted[:, 4]
+    with np.errstate(over="ignore"):   # beyond float16's range is inf, as in the kernel
+        rec["scores"] = painted[:, SCORES_START:]
+    return rec
 
 
 def reference_decode(rec: np.ndarray) -> np.ndarray:

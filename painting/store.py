@@ -31,7 +31,7 @@ from typing import Any, Iterable, Iterator, Mapping
 import numpy as np
 
 from painting.config import config_hash
-from painting.kernels import decode_store_kernel
+from painting.kernels import decode_store_kernel, encode_store_kernel
 from scenes.layout import NUM_SCORE_CHANNELS, PAINTED_DIMS, PAINTED_FIELDS, SCORES_START
 from scenes.errors import DataError, UnknownTokenError
 from scenes.fileio import atomic_write_bytes, file_lock, read_json
@@ -55,14 +55,15 @@ assert POINT_DTYPE.itemsize == 2 * (SCORES_START * 2 + NUM_SCORE_CHANNELS)
 # ------------------------------------------------------------------------------------------ sample files
 
 def encode_painted(painted: np.ndarray) -> bytes:
-    """float32 [N, PAINTED_DIMS] painted points -> the bytes of a sample file."""
+    """float32 [N, PAINTED_DIMS] painted points (other float dtypes are cast to float32 first) -> the bytes of
+    a sample file. The records are built by a numba kernel; ``painting.reference.reference_encode`` is the
+    numpy definition they equal."""
     if painted.ndim != 2 or painted.shape[1] != PAINTED_DIMS:
         raise DataError(None, "painted", f"expected [N, {PAINTED_DIMS}], got {painted.shape}")
-    rec = np.empty(len(painted), POINT_DTYPE)
-    rec["xyz"] = painted[:, :3]
-    rec["intensity"] = painted[:, 3]
-    rec["time_lag"] = painted[:, 4]
-    rec["scores"] = painted[:, SCORES_START:]
+    points = np.ascontiguousarray(painted, dtype=np.float32)
+    words = np.empty((len(points), POINT_DTYPE.itemsize // 2), np.uint16)
+    encode_store_kernel(points, points.view(np.uint32), words)
+    rec = words.view(POINT_DTYPE).reshape(len(points))
     buf = io.BytesIO()
     np.save(buf, rec, allow_pickle=False)
     return buf.getvalue()

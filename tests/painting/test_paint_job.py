@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import functools
+import io
 import json
 import os
 import shutil
@@ -18,7 +19,7 @@ import pytest
 from painting.config import PaintConfig
 from painting.job import DatasetSpec, PaintJob, run_job
 from painting.sources import DirectorySource, ScoreMapWriter
-from painting.reference import reference_decode
+from painting.reference import reference_decode, reference_encode
 from painting.store import POINT_DTYPE, PaintedStore, decode_painted, encode_painted
 from scenes.errors import DataError
 from scenes.fixtures import write_fixture_dataset
@@ -230,6 +231,34 @@ def test_sample_decoder_equals_the_numpy_decode_bit_for_bit(tmp_path, seed):
     assert np.array_equal(got.view(np.uint32), reference_decode(rec).view(np.uint32))
     np.save(path, rec[:0])
     assert decode_painted(path).shape == (0, PAINTED_DIMS)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_sample_encoder_equals_the_numpy_encode_bit_for_bit(seed):
+    """Raw channels of any bit pattern (NaN too: they are copied as bits), and scores of any non-NaN float32:
+    float16 subnormals, values that underflow to zero or overflow to inf, and exact ties between two float16
+    values (round half to even). A NaN score encodes as a float16 NaN."""
+    rng = np.random.default_rng(seed)
+    n = 6000
+    painted = rng.integers(0, 2**32, size=(n, PAINTED_DIMS), dtype=np.uint32).view(np.float32)
+    scores = painted[:, SCORES_START:]
+    scale = np.float32(10.0) ** rng.uniform(-9, 0, size=scores.shape).astype(np.float32)
+    scores[: n // 3] = rng.random(scores[: n // 3].shape, dtype=np.float32) * scale[: n // 3]
+    halves = rng.integers(0, 0x7C00, size=(n // 3, NUM_SCORE_CHANNELS), dtype=np.uint16).view(np.float16)
+    ties = halves.astype(np.float32).view(np.uint32) + np.uint32(1 << 12)   # halfway to the next float16
+    scores[n // 3 : 2 * n // 3] = ties.view(np.float32)
+    scores[: n // 10] = 0.0                                                 # unseen points
+    nan = np.isnan(scores)
+    assert nan.any() and (~nan).sum() > n * NUM_SCORE_CHANNELS // 2
+    data = encode_painted(painted)
+    got = np.load(io.BytesIO(data), allow_pickle=False)
+    want = reference_encode(painted)
+    assert got.dtype == POINT_DTYPE and len(got) == n
+    for name in ("xyz", "intensity", "time_lag"):
+        assert np.array_equal(got[name].view(np.uint32), want[name].view(np.uint32))
+    assert np.array_equal(got["scores"].view(np.uint16)[~nan], want["scores"].view(np.uint16)[~nan])
+    assert np.isnan(got["scores"][nan]).all()
+    assert encode_painted(painted[:0]) == encode_painted(np.zeros((0, PAINTED_DIMS), np.float32))
 
 
 def test_decoder_bench_times_a_store_and_checks_identity(tmp_path, capsys):
