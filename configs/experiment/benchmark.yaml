@@ -16,7 +16,7 @@ data:
   val_split: synthetic_val
 seg2d:
   variants: [boxinst, lwsis]
-  # configs/seg2d/*.yaml carry the benchmark schedule (ImageNet EfficientNet-Lite0, 3000 iterations, 320x180 input)
+  # configs/seg2d/*.yaml carry the benchmark schedule (ImageNet EfficientNet-Lite0, 3000 iterations, 400x225 input)
   overrides: []
 paint:
   nsweeps: 10

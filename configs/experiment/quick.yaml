@@ -20,8 +20,9 @@ data:
   val_split: synthetic_val
 seg2d:
   variants: [lwsis]
-  # the benchmark schedule is 3000 iterations at 320x180 input (800x450 x 0.4); 640x360 x 0.5 is the same
-  # input size. Warm-ups keep the schedule's ratios.
+  # the benchmark schedule is 3000 iterations at 400x225 input (800x450 x 0.5); the demo keeps 320x180
+  # (640x360 x 0.5, the benchmark's input before 2026-12-24) for its time budget. Warm-ups keep the
+  # schedule's ratios.
   overrides: [train.iterations=1000, input.scale=0.5, train.warmup_iters=33, train.checkpoint_interval=250,
               boxinst.warmup_iters=100, pla.warmup_iters=100, gcr.warmup_iters=100]
   threads: 2                      # alone on both cores: 0.46 s/step against 0.96 at 1 thread (docs/BENCHMARKS.md)

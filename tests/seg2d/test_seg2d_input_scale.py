@@ -36,9 +36,9 @@ def _write_old(path: Path, tmp: Path) -> Path:
 @pytest.mark.parametrize("path", VARIANT_YAMLS, ids=lambda p: p.stem)
 def test_every_variant_yaml_says_its_scale_once_and_its_old_spelling_loads_the_same(path, tmp_path):
     data = yaml.safe_load(path.read_text())
-    assert "image_scale" not in data.get("train", {}) and data["input"] == {"scale": 0.4}
+    assert "image_scale" not in data.get("train", {}) and data["input"] == {"scale": 0.5}
     old = _write_old(path, tmp_path)
-    assert load_config(old) == load_config(path) and load_config(old).input.scale == 0.4
+    assert load_config(old) == load_config(path) and load_config(old).input.scale == 0.5
 
 
 @pytest.mark.parametrize("override", ["input.scale=0.25", "train.image_scale=0.25"])
