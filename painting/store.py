@@ -62,7 +62,7 @@ def encode_painted(painted: np.ndarray) -> bytes:
         raise DataError(None, "painted", f"expected [N, {PAINTED_DIMS}], got {painted.shape}")
     points = np.ascontiguousarray(painted, dtype=np.float32)
     words = np.empty((len(points), POINT_DTYPE.itemsize // 2), np.uint16)
-    encode_store_kernel(points, points.view(np.uint32), words)
+    encode_store_kernel(points, words)
     rec = words.view(POINT_DTYPE).reshape(len(points))
     buf = io.BytesIO()
     np.save(buf, rec, allow_pickle=False)
