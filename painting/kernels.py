@@ -469,9 +469,9 @@ def encode_store_kernel(painted, words):
     """C-contiguous float32 [N, RAW + NS] painted points -> a painted store's records as little-endian 16-bit words.
 
     ``words`` [N, RAW * 2 + NS] uint16 receives each raw float32 as two words (low first), bit for bit, then
-    each score rounded to float16 (nearest even). The inverse of
-    :func:`decode_store_kernel`'s copy; equal to numpy's structured-field encode for every non-NaN value
-    (``painting.reference.reference_encode``; a NaN score stays a NaN).
+    each score rounded to float16 (nearest even). The inverse of :func:`decode_store_kernel`'s copy; equal to
+    numpy's structured-field encode for every non-NaN value (``painting.reference.reference_encode``; a NaN
+    score stays a NaN).
     """
     bits = painted.view(np.uint32)
     for i in range(painted.shape[0]):
