@@ -20,10 +20,10 @@ data:
   val_split: synthetic_val
 seg2d:
   variants: [lwsis]
-  # the benchmark schedule is 3000 iterations at 400x225 input (800x450 x 0.5); the demo keeps 320x180
-  # (640x360 x 0.5, the benchmark's input before 2026-12-24) for its time budget. Warm-ups keep the
-  # schedule's ratios.
-  overrides: [train.iterations=1000, input.scale=0.5, train.warmup_iters=33, train.checkpoint_interval=250,
+  # the benchmark schedule is 3000 iterations at 400x225 input (800x450 x 0.5, chosen on held-out training
+  # scenes, docs/BENCHMARKS.md); the demo takes the same 400x225 model input (640x360 x 0.625: objects
+  # the same size in pixels) and a third of the iterations. Warm-ups keep the schedule's ratios.
+  overrides: [train.iterations=1000, input.scale=0.625, train.warmup_iters=33, train.checkpoint_interval=250,
               boxinst.warmup_iters=100, pla.warmup_iters=100, gcr.warmup_iters=100]
   threads: 2                      # alone on both cores: 0.46 s/step against 0.96 at 1 thread (docs/BENCHMARKS.md)
 paint:
