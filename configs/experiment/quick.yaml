@@ -1,9 +1,9 @@
 # What `make demo` runs: the quick world (6 scenes, 120 keyframes, 640x360), one seed, the raw baseline and
-# the LWSIS-painted detector. Target: <= 20 min on 2 cores once .venv exists; measured 24.3 min (2026-12-21)
-# and 11.1 min (2026-12-22, same numbers) on the same 2-core Zen 4 VM, whose speed varied ~2x between the
-# two runs (docs/RESULTS.md "The demo").
+# the LWSIS-painted detector. Target: <= 20 min on 2 cores once .venv exists; measured 14.4 min at the
+# 400x225 segmenter input (2026-12-24, Zen 5 VM; docs/RESULTS.md "The demo at the benchmark's model input"),
+# and 24.3 / 11.1 min at 320x180 on one Zen 4 VM whose speed varied ~2x between the two days.
 # The schedules split that budget by what each stage costs there (no val was looked at): the segmenter's
-# 1000 iterations (9 min at 2 threads) against the detectors' 10 epochs (9 min each at 1 process, side by
+# 1000 iterations (6.5 min at 2 threads at 400x225) against the detectors' 10 epochs (9 min each at 1 process, side by
 # side with painting). Short schedules on 80 training keyframes; otherwise the benchmark's settings (the report lists every
 # difference). Its seed noise is measured once with 3 seeds and published in docs/results/quick.json; the
 # demo's report sets its one-seed gain against it. configs/experiment/benchmark.yaml is the measurement
