@@ -41,6 +41,16 @@ def fixture_copy(tmp_path, fixture_root) -> Path:
     return dst
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _session_cache(tmp_path_factory):
+    """Session- and module-scoped fixtures (a tiny recipe's run, a world's index) run before any test's
+    monkeypatch: without this they wrote index and image caches to ~/.cache/lidarpaint, a few new entries per
+    run that nothing removed."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("LIDARPAINT_CACHE", str(tmp_path_factory.mktemp("session_cache")))
+        yield
+
+
 @pytest.fixture(autouse=True)
 def _isolated_cache(tmp_path, monkeypatch):
     monkeypatch.setenv("LIDARPAINT_CACHE", str(tmp_path / "cache"))
