@@ -3,9 +3,9 @@
 # 400x225 segmenter input (2026-12-24, Zen 5 VM; docs/RESULTS.md "The demo at the benchmark's model input"),
 # and 24.3 / 11.1 min at 320x180 on one Zen 4 VM whose speed varied ~2x between the two days.
 # The schedules split that budget by what each stage costs there (no val was looked at): the segmenter's
-# 1000 iterations (6.5 min at 2 threads at 400x225) against the detectors' 10 epochs (9 min each at 1 process, side by
-# side with painting). Short schedules on 80 training keyframes; otherwise the benchmark's settings (the report lists every
-# difference). Its seed noise is measured once with 3 seeds and published in docs/results/quick.json; the
+# 1000 iterations (6.5 min at 2 threads at 400x225) against the detectors' 10 epochs (5-9 min each at 1
+# process, side by side with painting). Short schedules on 80 training keyframes; otherwise the benchmark's
+# settings (the report lists every difference). Its seed noise is measured once with 3 seeds and published in docs/results/quick.json; the
 # demo's report sets its one-seed gain against it. configs/experiment/benchmark.yaml is the measurement
 # (docs/RESULTS.md).
 name: quick

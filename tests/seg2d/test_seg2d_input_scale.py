@@ -95,7 +95,7 @@ def test_experiment_stage_keys_do_not_depend_on_the_spelling(tmp_path):
         _write_old(path, tmp_path)
     preset = PRESETS / "quick.yaml"
     spelled = yaml.safe_load(preset.read_text())["seg2d"]["overrides"]
-    assert "input.scale=0.625" in spelled
+    scale_set = next(o for o in spelled if o.startswith("input.scale="))    # the preset's own value
     old_sets = [o.replace("input.scale=", "train.image_scale=") for o in spelled]
     new = load_experiment(preset)
     old = load_experiment(preset, [f"seg2d.config_dir={tmp_path}", f"seg2d.overrides=[{', '.join(old_sets)}]"])
@@ -106,6 +106,6 @@ def test_experiment_stage_keys_do_not_depend_on_the_spelling(tmp_path):
 
     assert seg2d_keys(new) == seg2d_keys(old) and len(seg2d_keys(new)) == len(new.seg2d.variants)
     # ... while a real change of the scale still changes the key
-    moved = load_experiment(preset, [f"seg2d.overrides=[{', '.join(spelled).replace('input.scale=0.625', 'input.scale=0.6')}]"])
+    moved = load_experiment(preset, [f"seg2d.overrides=[{', '.join(spelled).replace(scale_set, 'input.scale=0.3')}]"])
     assert set(seg2d_keys(moved).values()).isdisjoint(seg2d_keys(new).values())
 
