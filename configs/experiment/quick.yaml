@@ -1,13 +1,13 @@
-# What `make demo` runs: the quick world (6 scenes, 120 keyframes, 640x360), one seed, the raw baseline and
-# the LWSIS-painted detector. Target: <= 20 min on 2 cores once .venv exists; measured 14.4 min at the
-# 400x225 segmenter input (2026-12-24, Zen 5 VM; docs/RESULTS.md "The demo at the benchmark's model input"),
-# and 24.3 / 11.1 min at 320x180 on one Zen 4 VM whose speed varied ~2x between the two days.
+# What `make demo` runs: the quick world (8 scenes, 160 keyframes, 640x360), one seed, the raw baseline and
+# the LWSIS-painted detector. Target: <= 20 min on 2 cores once .venv exists; measured 14.4 min with 40 val
+# keyframes and 10 detector epochs (2026-12-24, Zen 5 VM; docs/RESULTS.md "The demo at the benchmark's model
+# input"); 80 val keyframes and 16 epochs since, estimated ~18.5 min on that VM (measured: docs/RESULTS.md).
 # The schedules split that budget by what each stage costs there (no val was looked at): the segmenter's
-# 1000 iterations (6.5 min at 2 threads at 400x225) against the detectors' 10 epochs (5-9 min each at 1
+# 1000 iterations (6.5 min at 2 threads at 400x225) against the detectors' 16 epochs (~8 min each at 1
 # process, side by side with painting). Short schedules on 80 training keyframes; otherwise the benchmark's
-# settings (the report lists every difference). Its seed noise is measured once with 3 seeds and published in docs/results/quick.json; the
-# demo's report sets its one-seed gain against it. configs/experiment/benchmark.yaml is the measurement
-# (docs/RESULTS.md).
+# settings (the report lists every difference). Its seed noise is measured once with 3 seeds and published
+# in docs/results/quick.json; the demo's report sets its one-seed gain against it.
+# configs/experiment/benchmark.yaml is the measurement (docs/RESULTS.md).
 name: quick
 seeds: [0]
 rows: [raw, lwsis]
@@ -35,14 +35,15 @@ paint:
 det3d:
   raw: configs/det3d/synthetic_raw.yaml
   painted: configs/det3d/synthetic_painted.yaml
-  # 80 training keyframes x 10 epochs: 1/10 of the benchmark's steps (480 x 16)
-  overrides: [train.epochs=10]
+  # the benchmark's 16 epochs (its held-out learning curve, docs/RESULTS.md "det3d: the schedule from a
+  # held-out learning curve"), on 80 training keyframes: 1/6 of its steps (480 x 16). 10 until 2026-12-24.
+  overrides: [train.epochs=16]
   processes: 1                    # the raw detector trains beside painting, the painted one after it
 jobs: 2
 report:
   compare_to: configs/experiment/benchmark.yaml
   seed_std: docs/results/quick.json
 notes: >
-  The demo: one seed, short schedules on a small world (80 training and 40 validation keyframes). Its
+  The demo: one seed, short schedules on a small world (80 training and 80 validation keyframes). Its
   gain is set against the preset's seed noise, measured once with 3 seeds (below); the benchmark preset
   (configs/experiment/benchmark.yaml, >= 2 seeds, 480/160 keyframes) is the measurement.

@@ -1,8 +1,10 @@
-# The quick world: what `make demo` runs. Six 10-second scenes (4 train, 2 val), 120 keyframes,
-# all 10 classes, 640x360 images. Budget: <= ~2-3 min on 2 cores (--workers 2).
+# The quick world: what `make demo` runs. Eight 10-second scenes (4 train, 4 val), 160 keyframes,
+# all 10 classes, 640x360 images. Budget: <= ~2-3 min on 2 cores (--workers 2). Val was 2 scenes until
+# 2026-12-24: 40 keyframes left the demo's mAP with a seed std of 1.1 (docs/RESULTS.md), too coarse to show a
+# gain twice its noise. Scenes are drawn per (world seed, index), so the 4 train scenes are unchanged.
 name: quick
 train_scenes: 4
-val_scenes: 2
+val_scenes: 4
 scene:
   keyframes: 20
   sweeps_per_keyframe: 10

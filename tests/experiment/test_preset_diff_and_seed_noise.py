@@ -35,8 +35,9 @@ def test_the_quick_preset_lists_its_world_schedules_and_the_variant_it_skips():
     quick, bench = load_experiment("configs/experiment/quick.yaml"), load_experiment(BENCH)
     diffs = differences(quick, bench)
     keys = {k for k, _, _ in diffs}
-    assert {"world.train_scenes", "world.camera.width", "seg2d.lwsis.train.iterations", "det3d.raw.train.epochs",
-            "recipe.seeds", "recipe.rows"} <= keys
+    assert {"world.train_scenes", "world.camera.width", "seg2d.lwsis.train.iterations", "recipe.seeds",
+            "recipe.rows"} <= keys
+    assert "det3d.raw.train.epochs" not in keys, "the demo's detectors take the benchmark's epochs"
     assert "recipe.paint.seg_min_score" not in keys, "the demo paints with the benchmark's threshold"
     table = markdown(diffs, "quick", "benchmark")
     assert "| `seg2d.boxinst` | not run | run |" in table, "a variant on one side only is one line"
