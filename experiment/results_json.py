@@ -32,7 +32,7 @@ def _pct(fraction: float) -> float:
     return round(100.0 * float(fraction), 3)
 
 
-def _epochs(run: Path) -> int | None:
+def run_epochs(run: Path) -> int | None:
     """The schedule a detector run trained (``train.epochs`` of its ``config.yaml``); None where unrecorded."""
     path = run / "config.yaml"
     if not path.is_file():
@@ -76,7 +76,7 @@ def det3d_seed(run: str | Path, val_split: str, train_split: str | None = None) 
     out = {"seed": int(info["seed"]), "mAP": _pct(m["mean_ap"]), "NDS": _pct(m["nd_score"]),
            "per_class": {c: _pct(m["mean_dist_aps"][c]) for c in DETECTION_CLASSES},
            "train_mAP": None, "commit": info.get("commit"), "det3d_wall_s": info.get("wall_s"),
-           "input": info.get("input"), "epochs": _epochs(run), "run": _shown(run)}
+           "input": info.get("input"), "epochs": run_epochs(run), "run": _shown(run)}
     train = None if train_split is None else run / f"metrics_{split_label(train_split)}.json"
     if train is not None and train.is_file():
         out["train_mAP"] = _pct(read_json(train, "det3d metrics")["mean_ap"])

@@ -13,7 +13,7 @@ from experiment.provenance import folder_bytes, machine, now_iso
 from scenes.provenance import git_commit
 from experiment.recipe import Layout, Recipe, paint_source
 from experiment.report import collect, positive_classes, table3_markdown
-from experiment.results_json import benchmark_row, world_entry
+from experiment.results_json import benchmark_row, run_epochs, world_entry
 from experiment.schedule import run_stages
 from experiment.stages import run_stage
 from scenes.config import to_dict
@@ -81,7 +81,7 @@ def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float)
                   "data": read_json(out / "stages" / "data" / "data.json", "data summary"),
                   "disk_bytes": disk_usage(cfg, layout)}
     report = {"name": cfg.name, "table3": collected, "figures": {k: str(v.relative_to(out)) for k, v in figs.items()},
-              "provenance": provenance, "seed_noise": seed_noise_quote(cfg, collected),
+              "provenance": provenance, "seed_noise": seed_noise_quote(cfg, layout, collected),
               "preset_differences": preset_differences(cfg)}
     atomic_write_json(out / "report.json", report, indent=2)
     atomic_write_bytes(out / "report.md", render_markdown(cfg, report).encode())
@@ -90,7 +90,7 @@ def write_report(cfg: ExperimentConfig, out: Path, records: dict, wall_s: float)
     return report
 
 
-def seed_noise_quote(cfg: ExperimentConfig, collected: dict) -> dict | None:
+def seed_noise_quote(cfg: ExperimentConfig, layout: Layout, collected: dict) -> dict | None:
     """The preset's published seed noise against this run's LWSIS gain (experiment.seed_noise); None when
     the preset names none. A named file not yet published says so instead of failing the report."""
     r = cfg.report
@@ -103,7 +103,8 @@ def seed_noise_quote(cfg: ExperimentConfig, collected: dict) -> dict | None:
         noise = seed_noise.published_noise(path, cfg.data.world_seed)
     except DataError as e:
         return {"source": r.seed_std, "missing": f"not usable here: {e}"}
-    return seed_noise.quote(noise, collected["delta_lwsis_minus_raw"]["mAP"])
+    this_epochs = run_epochs(layout.det3d("raw", cfg.seeds[0]))
+    return seed_noise.quote(noise, collected["delta_lwsis_minus_raw"]["mAP"], this_epochs)
 
 
 def preset_differences(cfg: ExperimentConfig) -> dict | None:

@@ -45,8 +45,8 @@ def test_the_quick_preset_lists_its_world_schedules_and_the_variant_it_skips():
     assert "runs exactly the settings" in markdown([], "a", "b")
 
 
-def _published(path, raw, lwsis, seeds=(0, 1, 2)):
-    rows = {"raw": {"seeds": list(seeds), "mAP": raw, "commits": ["abc"] * len(seeds)},
+def _published(path, raw, lwsis, seeds=(0, 1, 2), epochs=None):
+    rows = {"raw": {"seeds": list(seeds), "mAP": raw, "commits": ["abc"] * len(seeds), "det3d_epochs": epochs},
             "lwsis": {"seeds": list(seeds), "mAP": lwsis, "commits": ["abc"] * len(seeds)}}
     gains = {"lwsis": {"seeds": list(seeds), "mAP": [b - a for a, b in zip(raw, lwsis)]}}
     path.write_text(json.dumps({"table": "benchmark", "unit": "percent", "commit": "def",
@@ -85,19 +85,44 @@ def test_the_summary_line_names_the_report_both_maps_and_the_mask_ap(tmp_path):
     assert summary_line(report, tmp_path).endswith("mAP raw 28.6")
 
 
+def _run_with_raw_epochs(out, epochs):
+    """A run folder whose seed-0 raw detector recorded ``train.epochs`` in its config.yaml."""
+    from experiment.recipe import Layout
+    layout = Layout(out)
+    layout.det3d("raw", 0).mkdir(parents=True)
+    (layout.det3d("raw", 0) / "config.yaml").write_text(f"train:\n  epochs: {epochs}\n")
+    return layout
+
+
 def test_the_report_quotes_the_noise_of_its_own_world_seed_only(tmp_path):
     from experiment.run import seed_noise_quote
-    p = _published(tmp_path / "quick.json", raw=[30.0, 32.0, 34.0], lwsis=[35.0, 35.5, 36.0])
+    p = _published(tmp_path / "quick.json", raw=[30.0, 32.0, 34.0], lwsis=[35.0, 35.5, 36.0], epochs=16)
     collected = {"delta_lwsis_minus_raw": {"mAP": 5.0}}
+    layout = _run_with_raw_epochs(tmp_path / "run", 16)
     cfg = load_experiment("configs/experiment/quick.yaml", [f"report.seed_std={p}"])
-    q = seed_noise_quote(cfg, collected)
-    assert q["stands_out"] and q["ratio"] == pytest.approx(2.5)
+    q = seed_noise_quote(cfg, layout, collected)
+    assert q["stands_out"] and q["ratio"] == pytest.approx(2.5) and q["mismatch"] is None
     other = seed_noise_quote(load_experiment("configs/experiment/quick.yaml", [f"report.seed_std={p}",
-                                                                             "data.world_seed=3"]), collected)
+                                                                             "data.world_seed=3"]), layout, collected)
     assert other["missing"].startswith("not usable here") and "world_seed_3" in other["missing"]
     gone = seed_noise_quote(load_experiment("configs/experiment/quick.yaml",
-                                            [f"report.seed_std={tmp_path / 'none.json'}"]), collected)
+                                            [f"report.seed_std={tmp_path / 'none.json'}"]), layout, collected)
     assert gone["missing"] == "not published yet"
+
+
+def test_a_noise_published_with_another_detector_schedule_is_not_this_presets(tmp_path):
+    """The preset changed its detector epochs after its noise was published: the ratio is still shown, but
+    the gain is not called standing out against another preset's noise, and the report says why."""
+    from experiment.run import seed_noise_quote
+    p = _published(tmp_path / "quick.json", raw=[30.0, 32.0, 34.0], lwsis=[35.0, 35.5, 36.0], epochs=10)
+    cfg = load_experiment("configs/experiment/quick.yaml", [f"report.seed_std={p}"])
+    q = seed_noise_quote(cfg, _run_with_raw_epochs(tmp_path / "run", 16), {"delta_lwsis_minus_raw": {"mAP": 5.0}})
+    assert q["ratio"] == pytest.approx(2.5) and not q["stands_out"]
+    assert q["mismatch"] == "the published seeds trained their detectors 10 epochs, this run 16"
+    assert "cannot be set against it" in noise_markdown(q) and "another preset's" in noise_markdown(q)
+    unrecorded = quote(published_noise(_published(tmp_path / "old.json", [30.0, 32.0], [35.0, 36.0], (0, 1)), 0),
+                       5.0, 16)
+    assert unrecorded["mismatch"] is None and unrecorded["stands_out"], "no recorded schedule: nothing to compare"
 
 
 def test_the_published_quick_noise_is_what_the_demo_reads():
