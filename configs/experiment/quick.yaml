@@ -1,9 +1,10 @@
 # What `make demo` runs: the quick world (8 scenes, 160 keyframes, 640x360), one seed, the raw baseline and
 # the LWSIS-painted detector. Target: <= 20 min on 2 cores once .venv exists; measured 14.4 min with 40 val
 # keyframes and 10 detector epochs (2026-12-24, Zen 5 VM; docs/RESULTS.md "The demo at the benchmark's model
-# input"); 80 val keyframes and 16 epochs since, estimated ~18.5 min on that VM (measured: docs/RESULTS.md).
+# input"); 80 val keyframes and 16 epochs since: 13.3 min on a day the VM ran ~1.35x faster (~18 min at
+# the earlier day's speed; docs/RESULTS.md "The demo on 80 validation keyframes").
 # The schedules split that budget by what each stage costs there (no val was looked at): the segmenter's
-# 1000 iterations (6.5 min at 2 threads at 400x225) against the detectors' 16 epochs (~8 min each at 1
+# 1000 iterations (6.5 min at 2 threads at 400x225) against the detectors' 16 epochs (6-8 min each at 1
 # process, side by side with painting). Short schedules on 80 training keyframes; otherwise the benchmark's
 # settings (the report lists every difference). Its seed noise is measured once with 3 seeds and published
 # in docs/results/quick.json; the demo's report sets its one-seed gain against it.
