@@ -137,3 +137,6 @@ def test_the_published_quick_noise_is_what_the_demo_reads():
     assert n["noise"] == max(n["raw"]["std"], n["lwsis"]["std"], n["gain"]["std"]) > 0
     gains = [b - a for a, b in zip(n["raw"]["values"], n["lwsis"]["values"])]
     assert gains == pytest.approx(n["gain"]["values"], abs=2e-3)   # the gain is paired by seed
+    from experiment.preset_diff import effective_settings
+    preset_epochs = effective_settings(cfg)["det3d.raw.train.epochs"]
+    assert n["det3d_epochs"] == preset_epochs, "a new detector schedule needs its noise republished"
