@@ -54,7 +54,7 @@ def markdown(q: Mapping[str, Any]) -> str:
     """The report's paragraph on the quote."""
     seeds = ", ".join(map(str, q["seeds"]))
     commits = ", ".join(f"`{c[:12]}`" for c in q["run_commits"]) or "not recorded"
-    if q.get("mismatch"):
+    if q["mismatch"]:
         verdict = f"cannot be set against it: {q['mismatch']}, so that noise is another preset's"
     elif q["stands_out"]:
         verdict = "stands out of the seed noise"

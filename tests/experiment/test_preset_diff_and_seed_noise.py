@@ -7,8 +7,9 @@ import json
 import pytest
 
 from experiment.config import load_experiment
-from experiment.preset_diff import differences, flatten, markdown
-from experiment.run import summary_line
+from experiment.preset_diff import differences, effective_settings, flatten, markdown
+from experiment.recipe import Layout
+from experiment.run import seed_noise_quote, summary_line
 from experiment.seed_noise import published_noise, quote
 from experiment.seed_noise import markdown as noise_markdown
 from scenes.errors import DataError
@@ -87,7 +88,6 @@ def test_the_summary_line_names_the_report_both_maps_and_the_mask_ap(tmp_path):
 
 def _run_with_raw_epochs(out, epochs):
     """A run folder whose seed-0 raw detector recorded ``train.epochs`` in its config.yaml."""
-    from experiment.recipe import Layout
     layout = Layout(out)
     layout.det3d("raw", 0).mkdir(parents=True)
     (layout.det3d("raw", 0) / "config.yaml").write_text(f"train:\n  epochs: {epochs}\n")
@@ -95,7 +95,6 @@ def _run_with_raw_epochs(out, epochs):
 
 
 def test_the_report_quotes_the_noise_of_its_own_world_seed_only(tmp_path):
-    from experiment.run import seed_noise_quote
     p = _published(tmp_path / "quick.json", raw=[30.0, 32.0, 34.0], lwsis=[35.0, 35.5, 36.0], epochs=16)
     collected = {"delta_lwsis_minus_raw": {"mAP": 5.0}}
     layout = _run_with_raw_epochs(tmp_path / "run", 16)
@@ -113,7 +112,6 @@ def test_the_report_quotes_the_noise_of_its_own_world_seed_only(tmp_path):
 def test_a_noise_published_with_another_detector_schedule_is_not_this_presets(tmp_path):
     """The preset changed its detector epochs after its noise was published: the ratio is still shown, but
     the gain is not called standing out against another preset's noise, and the report says why."""
-    from experiment.run import seed_noise_quote
     p = _published(tmp_path / "quick.json", raw=[30.0, 32.0, 34.0], lwsis=[35.0, 35.5, 36.0], epochs=10)
     cfg = load_experiment("configs/experiment/quick.yaml", [f"report.seed_std={p}"])
     q = seed_noise_quote(cfg, _run_with_raw_epochs(tmp_path / "run", 16), {"delta_lwsis_minus_raw": {"mAP": 5.0}})
@@ -137,6 +135,5 @@ def test_the_published_quick_noise_is_what_the_demo_reads():
     assert n["noise"] == max(n["raw"]["std"], n["lwsis"]["std"], n["gain"]["std"]) > 0
     gains = [b - a for a, b in zip(n["raw"]["values"], n["lwsis"]["values"])]
     assert gains == pytest.approx(n["gain"]["values"], abs=2e-3)   # the gain is paired by seed
-    from experiment.preset_diff import effective_settings
     preset_epochs = effective_settings(cfg)["det3d.raw.train.epochs"]
     assert n["det3d_epochs"] == preset_epochs, "a new detector schedule needs its noise republished"
