@@ -17,7 +17,8 @@ def gt_channels(points: np.ndarray, boxes: Boxes3D) -> tuple[np.ndarray, np.ndar
     inside = points_in_boxes(points[:, :3], boxes.centers, boxes.sizes, boxes.yaws)
     gt = np.zeros(len(points), np.int64)
     any_in = inside.any(axis=1)
-    gt[any_in] = 1 + boxes.labels[inside[any_in].argmax(axis=1)]
+    if any_in.any():  # argmax over a frame without boxes has no axis to reduce
+        gt[any_in] = 1 + boxes.labels[inside[any_in].argmax(axis=1)]
     return gt, inside
 
 
@@ -105,4 +106,37 @@ def moving_mask(points: np.ndarray, boxes: Boxes3D, min_speed: float = 1.0) -> n
         centers = boxes.centers[fast].copy()
         centers[:, :2] -= vel[fast] * float(lag)
         out[sel] = points_in_boxes(points[sel, :3], centers, boxes.sizes[fast], boxes.yaws[fast]).any(axis=1)
+    return out
+
+
+BLEED_SOURCES: tuple[str, ...] = ("reference", "near", "far")
+
+
+def bleed_sources(painted: np.ndarray, gt: np.ndarray, boxes: Boxes3D, margin: float = 1.0,
+                  reference: np.ndarray | None = None) -> np.ndarray:
+    """[N] where each bleeding point comes from: index into ``BLEED_SOURCES``, -1 for a point that does not bleed.
+
+    A point bleeds when it lies outside every GT box (``gt`` 0), is seen, and its top score is a foreground
+    class. Its source is the first that applies:
+      reference: ``reference`` (the same points painted by another source, e.g. the GT masks) also paints it a
+          foreground class, so painting itself puts it there (the LiDAR-camera parallax behind an object's edge,
+          the ground under its silhouette), not the masks;
+      near: it lies within ``margin`` metres of a GT box (every box grown by ``margin`` on each side): a mask
+          that overshoots an object's outline;
+      far: anywhere else: a mask where there is no object (a road patch, a building face).
+    """
+    if reference is not None and reference.shape != painted.shape:
+        raise ValueError(f"reference has shape {reference.shape}, painted {painted.shape}: not the same points")
+    seen, pred = seen_and_argmax(painted)
+    out = np.full(len(painted), -1, np.int8)
+    bleeding = np.flatnonzero((gt == 0) & seen & (pred > 0))
+    rest = bleeding
+    if reference is not None:
+        ref_seen, ref_pred = seen_and_argmax(reference[bleeding])
+        by_ref = ref_seen & (ref_pred > 0)
+        out[bleeding[by_ref]] = 0
+        rest = bleeding[~by_ref]
+    grown = boxes.sizes + 2.0 * margin
+    near = points_in_boxes(painted[rest, :3], boxes.centers, grown, boxes.yaws).any(axis=1)
+    out[rest] = np.where(near, 1, 2)
     return out

@@ -12,7 +12,11 @@ outside every GT 3D box whose top score is a foreground class (a road painted "c
 class: ``recall`` over the seen points inside that class's boxes, ``precision`` over the seen points painted
 that class, ``bg_share`` the part of those painted from outside every box; ``confusion`` counts the seen points
 by their box's channel (row: background, then the classes) and their top-scoring channel (column), so a class
-painted as another (a trailer as truck) shows where ``per_class`` only says "not right". Prints one JSON object.
+painted as another (a trailer as truck) shows where ``per_class`` only says "not right". ``bleed_sources`` splits
+the bleeding points by where they come from (``painting.metrics.bleed_sources``): ``near`` within ``--margin``
+metres of a GT box (masks overshooting an object), ``far`` elsewhere (masks where there is no object); with
+``--reference`` (a store of the same split and sweeps, e.g. the GT-mask oracle's), first ``reference``: points
+that store paints a foreground class too (painting's parallax, not the masks). Prints one JSON object.
 """
 from __future__ import annotations
 
@@ -27,11 +31,13 @@ def main(argv=None) -> int:
     ap.add_argument("--data", required=True)
     ap.add_argument("--version", default="v1.0-synthetic")
     ap.add_argument("--split", default="synthetic_val")
+    ap.add_argument("--reference", help="a store of the same points (e.g. the oracle's): its bleed is attributed to it")
+    ap.add_argument("--margin", type=float, default=1.0, help="metres around a GT box that count as near it")
     args = ap.parse_args(argv)
 
     import numpy as np
 
-    from painting.metrics import gt_channels, seen_and_argmax
+    from painting.metrics import BLEED_SOURCES, bleed_sources, gt_channels, seen_and_argmax
     from painting.store import PaintedStore
     from scenes import NuScenesReader
     from scenes.classes import DETECTION_CLASSES
@@ -39,14 +45,17 @@ def main(argv=None) -> int:
     from scenes.layout import RAW_FIELDS
 
     store = PaintedStore(args.store)
+    reference = PaintedStore(args.reference) if args.reference else None
     reader = NuScenesReader(args.data, args.version, args.split, nsweeps=1)
     lag = RAW_FIELDS.index("time_lag")
     k = len(DETECTION_CLASSES) + 1                     # channel 0 is background (docs/CONVENTIONS.md)
     confusion = np.zeros((k, k), np.int64)              # [box channel, top-scoring channel] of the seen points
-    lacking = [t for t in reader.sample_tokens if t not in store]
-    if lacking:
-        raise DataError(args.store, "--split", f"the store lacks {len(lacking)} of the {len(reader)} samples of "
-                        f"split {args.split!r} (first: {lacking[0]})")
+    by_source = np.zeros(len(BLEED_SOURCES), np.int64)
+    for path, st in ((args.store, store), (args.reference, reference)):
+        lacking = [t for t in reader.sample_tokens if st is not None and t not in st]
+        if lacking:
+            raise DataError(path, "--split", f"the store lacks {len(lacking)} of the {len(reader)} samples of "
+                            f"split {args.split!r} (first: {lacking[0]})")
     for token in reader.sample_tokens:
         painted = store.load(token)
         painted = painted[painted[:, lag] == 0]  # keyframe points: the boxes hold at their time
@@ -54,6 +63,9 @@ def main(argv=None) -> int:
         gt, _ = gt_channels(painted, boxes)
         seen, pred = seen_and_argmax(painted)
         confusion += np.bincount(gt[seen].astype(np.int64) * k + pred[seen], minlength=k * k).reshape(k, k)
+        ref = None if reference is None else _reference_points(reference, token, painted, lag, args.reference)
+        src = bleed_sources(painted, gt, boxes, args.margin, ref)
+        by_source += np.bincount(src[src >= 0], minlength=len(BLEED_SOURCES))
     samples = len(reader.sample_tokens)
     # every pooled count is a sum over the confusion matrix (a right point is on the diagonal of the classes)
     right = np.diag(confusion)
@@ -70,9 +82,33 @@ def main(argv=None) -> int:
     print(json.dumps({"store": args.store, "samples": samples, "bg_bleed": ratio("bg_painted_fg", "bg_seen"),
                       "fg_recall": ratio("fg_right", "fg_seen"), "fg_precision": ratio("pred_fg_right", "pred_fg"),
                       "unit": "percent of keyframe points", **counts, "per_class": per_class,
+                      "bleed_sources": _sources_summary(by_source, counts["bg_seen"], args, BLEED_SOURCES),
                       "confusion": {"channels": ["background", *DETECTION_CLASSES], "rows": "box channel",
                                     "columns": "top-scoring channel", "counts": confusion.tolist()}}, indent=1))
     return 0 if samples else 2
+
+
+def _reference_points(reference, token: str, painted, lag: int, path: str):
+    """The reference store's keyframe points of ``token``; an error naming the store when they are not ours."""
+    import numpy as np
+
+    from scenes.errors import DataError
+
+    ref = reference.load(token)
+    ref = ref[ref[:, lag] == 0]
+    if ref.shape != painted.shape or not np.array_equal(ref[:, :3], painted[:, :3]):
+        raise DataError(path, "--reference", f"sample {token}: its keyframe points ({len(ref)}) are not the "
+                        f"store's ({len(painted)}); paint both from the same split and sweeps")
+    return ref
+
+
+def _sources_summary(by_source, bg_seen: int, args, names) -> dict:
+    """Counts of bleeding points per source, and each as a percent of the seen background points (they add up
+    to ``bg_bleed``)."""
+    names = names if args.reference else names[1:]
+    counts = dict(zip(names, (int(c) for c in (by_source if args.reference else by_source[1:]))))
+    return {"margin_m": args.margin, "reference": args.reference, "counts": counts,
+            "percent_of_bg_seen": {n: round(100.0 * c / bg_seen, 3) if bg_seen else None for n, c in counts.items()}}
 
 
 if __name__ == "__main__":

@@ -85,3 +85,59 @@ def test_only_the_split_s_samples_are_pooled_and_a_store_lacking_one_is_named(ti
     assert {k: v for k, v in outs["both"].items() if k != "store"} == {k: v for k, v in outs["val"].items() if k != "store"}
     with pytest.raises(DataError, match="lacks 3 of the 3 samples"):
         script.main(["--store", str(tmp_path / "val"), "--data", str(tiny_world_root), "--split", "synthetic_train"])
+
+
+def test_bleed_sources_add_up_and_a_reference_takes_its_own(tiny_world_root, tmp_path, capsys):
+    """The oracle scored against itself: all its bleed is the reference's; alone, it splits into near and far,
+    and a store of other points is refused as a reference, naming it."""
+    import pytest
+    from scenes.errors import DataError
+
+    script = load_script("painted_store_accuracy")
+    for name, split, nsweeps in (("oracle", VAL_SPLIT, 1), ("oracle3", VAL_SPLIT, 3), ("train", "synthetic_train", 1)):
+        spec = DatasetSpec(str(tiny_world_root), VERSION, split, nsweeps=nsweeps)
+        run_job(PaintJob(spec, str(tmp_path / name), PaintConfig(),
+                         functools.partial(OracleSource, str(tiny_world_root), VERSION), progress=False))
+    base = ["--store", str(tmp_path / "oracle"), "--data", str(tiny_world_root), "--split", VAL_SPLIT]
+    outs = {}
+    for key, extra in (("alone", []), ("self", ["--reference", str(tmp_path / "oracle")]),
+                       ("wide", ["--margin", "3"])):
+        assert script.main(base + extra) == 0
+        outs[key] = json.loads(capsys.readouterr().out)
+    alone, itself, wide = (outs[k]["bleed_sources"] for k in ("alone", "self", "wide"))
+    total = outs["alone"]["bg_painted_fg"]
+    assert total > 0 and set(alone["counts"]) == {"near", "far"}
+    assert sum(alone["counts"].values()) == total == sum(itself["counts"].values()) == itself["counts"]["reference"]
+    assert np.isclose(sum(alone["percent_of_bg_seen"].values()), outs["alone"]["bg_bleed"], atol=2e-3)
+    assert wide["counts"]["near"] >= alone["counts"]["near"] and wide["margin_m"] == 3.0
+    # the 3-sweep store has the same keyframe points, so it is a valid reference; one of another split is not
+    assert script.main(base + ["--reference", str(tmp_path / "oracle3")]) == 0
+    assert json.loads(capsys.readouterr().out)["bleed_sources"]["counts"]["reference"] == total
+    with pytest.raises(DataError, match=r"train.*lacks 3 of the 3 samples"):
+        script.main(base + ["--reference", str(tmp_path / "train")])
+
+
+def test_a_reference_with_other_points_is_refused_naming_it():
+    import pytest
+    from scenes.errors import DataError
+
+    painted = np.zeros((5, 16), np.float32)
+    painted[:, 0] = np.arange(5)
+
+    class Store:  # the one method _reference_points reads
+        def __init__(self, points):
+            self.points = points
+
+        def load(self, token):
+            return self.points
+
+    ref = load_script("painted_store_accuracy")._reference_points
+    assert np.array_equal(ref(Store(painted.copy()), "tok", painted, 4, "ref_store"), painted)
+    # only the keyframe points (time lag 0) count: a reference with extra sweeps still matches
+    sweeps = np.concatenate([painted, painted + np.float32([0, 0, 0, 0, 0.05] + [0] * 11)])
+    assert np.array_equal(ref(Store(sweeps), "tok", painted, 4, "ref_store"), painted)
+    moved = painted.copy()
+    moved[2, 1] += 0.1
+    for other in (painted[:-1], moved):
+        with pytest.raises(DataError, match="ref_store.*sample tok"):
+            ref(Store(other), "tok", painted, 4, "ref_store")
