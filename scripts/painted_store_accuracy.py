@@ -16,7 +16,10 @@ painted as another (a trailer as truck) shows where ``per_class`` only says "not
 the bleeding points by where they come from (``painting.metrics.bleed_sources``): ``near`` within ``--margin``
 metres of a GT box (masks overshooting an object), ``far`` elsewhere (masks where there is no object); with
 ``--reference`` (a store of the same split and sweeps, e.g. the GT-mask oracle's), first ``reference``: points
-that store paints a foreground class too (painting's parallax, not the masks). Prints one JSON object.
+that store paints a foreground class too (painting's parallax, not the masks); ``on_ground`` counts the same
+sources over the bleeding points less than ``--ground-height`` above the ego frame's z = 0 plane (the ground
+under the ego vehicle in nuScenes; the synthetic world is flat): road, pavement and grass painted a class.
+Prints one JSON object.
 """
 from __future__ import annotations
 
@@ -33,6 +36,8 @@ def main(argv=None) -> int:
     ap.add_argument("--split", default="synthetic_val")
     ap.add_argument("--reference", help="a store of the same points (e.g. the oracle's): its bleed is attributed to it")
     ap.add_argument("--margin", type=float, default=1.0, help="metres around a GT box that count as near it")
+    ap.add_argument("--ground-height", type=float, default=0.3,
+                    help="metres above the ego frame's z = 0 below which a point counts as ground")
     args = ap.parse_args(argv)
 
     import numpy as np
@@ -50,7 +55,7 @@ def main(argv=None) -> int:
     lag = RAW_FIELDS.index("time_lag")
     k = len(DETECTION_CLASSES) + 1                     # channel 0 is background (docs/CONVENTIONS.md)
     confusion = np.zeros((k, k), np.int64)              # [box channel, top-scoring channel] of the seen points
-    by_source = np.zeros(len(BLEED_SOURCES), np.int64)
+    by_source = np.zeros((2, len(BLEED_SOURCES)), np.int64)   # [all, on the ground] bleeding points per source
     for path, st in ((args.store, store), (args.reference, reference)):
         lacking = [t for t in reader.sample_tokens if st is not None and t not in st]
         if lacking:
@@ -59,13 +64,16 @@ def main(argv=None) -> int:
     for token in reader.sample_tokens:
         painted = store.load(token)
         painted = painted[painted[:, lag] == 0]  # keyframe points: the boxes hold at their time
-        boxes = reader.load(reader.index.sample_lookup[token], with_points=False).boxes
+        sample = reader.load(reader.index.sample_lookup[token], with_points=False)
+        boxes = sample.boxes
         gt, _ = gt_channels(painted, boxes)
         seen, pred = seen_and_argmax(painted)
         confusion += np.bincount(gt[seen].astype(np.int64) * k + pred[seen], minlength=k * k).reshape(k, k)
         ref = None if reference is None else _reference_points(reference, token, painted, lag, args.reference)
         src = bleed_sources(painted, gt, boxes, args.margin, ref)
-        by_source += np.bincount(src[src >= 0], minlength=len(BLEED_SOURCES))
+        ego_z = painted[:, :3] @ sample.lidar2ego[2, :3] + sample.lidar2ego[2, 3]
+        for row, sel in enumerate((src >= 0, (src >= 0) & (ego_z < args.ground_height))):
+            by_source[row] += np.bincount(src[sel], minlength=len(BLEED_SOURCES))
     samples = len(reader.sample_tokens)
     # every pooled count is a sum over the confusion matrix (a right point is on the diagonal of the classes)
     right = np.diag(confusion)
@@ -104,11 +112,16 @@ def _reference_points(reference, token: str, painted, lag: int, path: str):
 
 def _sources_summary(by_source, bg_seen: int, args, names) -> dict:
     """Counts of bleeding points per source, and each as a percent of the seen background points (they add up
-    to ``bg_bleed``)."""
-    names = names if args.reference else names[1:]
-    counts = dict(zip(names, (int(c) for c in (by_source if args.reference else by_source[1:]))))
-    return {"margin_m": args.margin, "reference": args.reference, "counts": counts,
-            "percent_of_bg_seen": {n: round(100.0 * c / bg_seen, 3) if bg_seen else None for n, c in counts.items()}}
+    to ``bg_bleed``); the same for the bleeding points on the ground. No ``reference`` key without one."""
+    keep = slice(0, None) if args.reference else slice(1, None)
+
+    def block(counts_row) -> dict:
+        counts = dict(zip(names[keep], (int(c) for c in counts_row[keep])))
+        pct = {n: round(100.0 * c / bg_seen, 3) if bg_seen else None for n, c in counts.items()}
+        return {"counts": counts, "percent_of_bg_seen": pct}
+
+    return {"margin_m": args.margin, "reference": args.reference, **block(by_source[0]),
+            "on_ground": {"height_m": args.ground_height, **block(by_source[1])}}
 
 
 if __name__ == "__main__":

@@ -91,6 +91,7 @@ def test_bleed_sources_add_up_and_a_reference_takes_its_own(tiny_world_root, tmp
     """The oracle scored against itself: all its bleed is the reference's; alone, it splits into near and far,
     and a store of other points is refused as a reference, naming it."""
     import pytest
+    from scenes import NuScenesReader
     from scenes.errors import DataError
 
     script = load_script("painted_store_accuracy")
@@ -101,7 +102,8 @@ def test_bleed_sources_add_up_and_a_reference_takes_its_own(tiny_world_root, tmp
     base = ["--store", str(tmp_path / "oracle"), "--data", str(tiny_world_root), "--split", VAL_SPLIT]
     outs = {}
     for key, extra in (("alone", []), ("self", ["--reference", str(tmp_path / "oracle")]),
-                       ("wide", ["--margin", "3"])):
+                       ("wide", ["--margin", "3"]), ("sky", ["--ground-height", "1e4"]),
+                       ("none", ["--ground-height=-1e4"])):
         assert script.main(base + extra) == 0
         outs[key] = json.loads(capsys.readouterr().out)
     alone, itself, wide = (outs[k]["bleed_sources"] for k in ("alone", "self", "wide"))
@@ -110,6 +112,21 @@ def test_bleed_sources_add_up_and_a_reference_takes_its_own(tiny_world_root, tmp
     assert sum(alone["counts"].values()) == total == sum(itself["counts"].values()) == itself["counts"]["reference"]
     assert np.isclose(sum(alone["percent_of_bg_seen"].values()), outs["alone"]["bg_bleed"], atol=2e-3)
     assert wide["counts"]["near"] >= alone["counts"]["near"] and wide["margin_m"] == 3.0
+    # the ground split: a subset per source; every point is below 10 km and none below -10 km
+    assert all(alone["on_ground"]["counts"][n] <= c for n, c in alone["counts"].items())
+    assert outs["sky"]["bleed_sources"]["on_ground"]["counts"] == alone["counts"]
+    assert set(outs["none"]["bleed_sources"]["on_ground"]["counts"].values()) == {0}
+    # recount the ground bleed independently: keyframe points below 0.3 m in the ego frame
+    reader, store, ground = NuScenesReader(tiny_world_root, VERSION, VAL_SPLIT), PaintedStore(tmp_path / "oracle"), 0
+    for token in reader.sample_tokens:
+        sample = reader.load(reader.index.sample_lookup[token], with_points=False)
+        painted = store.load(token)
+        painted = painted[painted[:, RAW_FIELDS.index("time_lag")] == 0]
+        gt, _ = gt_channels(painted, sample.boxes)
+        seen, pred = seen_and_argmax(painted)
+        ego = np.c_[painted[:, :3], np.ones(len(painted))] @ sample.lidar2ego.T
+        ground += int(((gt == 0) & seen & (pred > 0) & (ego[:, 2] < 0.3)).sum())
+    assert sum(alone["on_ground"]["counts"].values()) == ground > 0
     # the 3-sweep store has the same keyframe points, so it is a valid reference; one of another split is not
     assert script.main(base + ["--reference", str(tmp_path / "oracle3")]) == 0
     assert json.loads(capsys.readouterr().out)["bleed_sources"]["counts"]["reference"] == total
