@@ -112,6 +112,12 @@ def moving_mask(points: np.ndarray, boxes: Boxes3D, min_speed: float = 1.0) -> n
 BLEED_SOURCES: tuple[str, ...] = ("reference", "near", "far")
 
 
+def same_points(reference: np.ndarray, painted: np.ndarray) -> bool:
+    """Whether two painted clouds hold the same points in the same order (their x, y, z): two stores painted
+    from one split with the same sweeps and near-range cut, whatever their score sources."""
+    return reference.shape == painted.shape and np.array_equal(reference[:, :3], painted[:, :3])
+
+
 def bleed_sources(painted: np.ndarray, gt: np.ndarray, boxes: Boxes3D, margin: float = 1.0,
                   reference: np.ndarray | None = None) -> np.ndarray:
     """[N] where each bleeding point comes from: index into ``BLEED_SOURCES``, -1 for a point that does not bleed.

@@ -42,7 +42,7 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from painting.metrics import BLEED_SOURCES, bleed_sources, gt_channels, seen_and_argmax
+    from painting.metrics import BLEED_SOURCES, bleed_sources, gt_channels, same_points, seen_and_argmax
     from painting.store import PaintedStore
     from scenes import NuScenesReader
     from scenes.classes import DETECTION_CLASSES
@@ -69,7 +69,13 @@ def main(argv=None) -> int:
         gt, _ = gt_channels(painted, boxes)
         seen, pred = seen_and_argmax(painted)
         confusion += np.bincount(gt[seen].astype(np.int64) * k + pred[seen], minlength=k * k).reshape(k, k)
-        ref = None if reference is None else _reference_points(reference, token, painted, lag, args.reference)
+        ref = None
+        if reference is not None:
+            ref = reference.load(token)
+            ref = ref[ref[:, lag] == 0]
+            if not same_points(ref, painted):
+                raise DataError(args.reference, "--reference", f"sample {token}: its {len(ref)} keyframe points are not "
+                                f"the store's {len(painted)}; paint both from the same split and sweeps")
         src = bleed_sources(painted, gt, boxes, args.margin, ref)
         ego_z = painted[:, :3] @ sample.lidar2ego[2, :3] + sample.lidar2ego[2, 3]
         for row, sel in enumerate((src >= 0, (src >= 0) & (ego_z < args.ground_height))):
@@ -94,20 +100,6 @@ def main(argv=None) -> int:
                       "confusion": {"channels": ["background", *DETECTION_CLASSES], "rows": "box channel",
                                     "columns": "top-scoring channel", "counts": confusion.tolist()}}, indent=1))
     return 0 if samples else 2
-
-
-def _reference_points(reference, token: str, painted, lag: int, path: str):
-    """The reference store's keyframe points of ``token``; an error naming the store when they are not ours."""
-    import numpy as np
-
-    from scenes.errors import DataError
-
-    ref = reference.load(token)
-    ref = ref[ref[:, lag] == 0]
-    if ref.shape != painted.shape or not np.array_equal(ref[:, :3], painted[:, :3]):
-        raise DataError(path, "--reference", f"sample {token}: its keyframe points ({len(ref)}) are not the "
-                        f"store's ({len(painted)}); paint both from the same split and sweeps")
-    return ref
 
 
 def _sources_summary(by_source, bg_seen: int, args, names) -> dict:

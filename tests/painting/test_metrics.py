@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from painting.metrics import BLEED_SOURCES, bleed_sources, gt_channels
+from painting.metrics import BLEED_SOURCES, bleed_sources, gt_channels, same_points
 from scenes.layout import PAINTED_DIMS, SCORES_START
 from scenes.structures import Boxes3D
 
@@ -72,3 +72,12 @@ def test_gt_channels_of_a_frame_without_boxes_is_all_background():
     boxes = Boxes3D.create(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int64))
     gt, inside = gt_channels(_painted(np.ones((4, 3)), np.zeros(4, np.int64)), boxes)
     assert gt.tolist() == [0, 0, 0, 0] and inside.shape == (4, 0)
+
+
+def test_same_points_compares_positions_in_order_not_scores():
+    a = _painted(np.arange(12, dtype=np.float32).reshape(4, 3), np.array([0, 1, 2, -1]))
+    b = _painted(a[:, :3].copy(), np.array([3, 3, 0, 0]))
+    assert same_points(a, b) and same_points(a, a)
+    assert not same_points(a, b[:-1]) and not same_points(a, b[::-1])
+    b[2, 1] += 0.01
+    assert not same_points(a, b)

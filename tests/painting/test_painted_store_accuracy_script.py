@@ -95,8 +95,9 @@ def test_bleed_sources_add_up_and_a_reference_takes_its_own(tiny_world_root, tmp
     from scenes.errors import DataError
 
     script = load_script("painted_store_accuracy")
-    for name, split, nsweeps in (("oracle", VAL_SPLIT, 1), ("oracle3", VAL_SPLIT, 3), ("train", "synthetic_train", 1)):
-        spec = DatasetSpec(str(tiny_world_root), VERSION, split, nsweeps=nsweeps)
+    for name, split, nsweeps, cut in (("oracle", VAL_SPLIT, 1, 1.0), ("oracle3", VAL_SPLIT, 3, 1.0),
+                                      ("train", "synthetic_train", 1, 1.0), ("cut", VAL_SPLIT, 1, 3.0)):
+        spec = DatasetSpec(str(tiny_world_root), VERSION, split, nsweeps=nsweeps, min_distance=cut)
         run_job(PaintJob(spec, str(tmp_path / name), PaintConfig(),
                          functools.partial(OracleSource, str(tiny_world_root), VERSION), progress=False))
     base = ["--store", str(tmp_path / "oracle"), "--data", str(tiny_world_root), "--split", VAL_SPLIT]
@@ -132,29 +133,6 @@ def test_bleed_sources_add_up_and_a_reference_takes_its_own(tiny_world_root, tmp
     assert json.loads(capsys.readouterr().out)["bleed_sources"]["counts"]["reference"] == total
     with pytest.raises(DataError, match=r"train.*lacks 3 of the 3 samples"):
         script.main(base + ["--reference", str(tmp_path / "train")])
-
-
-def test_a_reference_with_other_points_is_refused_naming_it():
-    import pytest
-    from scenes.errors import DataError
-
-    painted = np.zeros((5, 16), np.float32)
-    painted[:, 0] = np.arange(5)
-
-    class Store:  # the one method _reference_points reads
-        def __init__(self, points):
-            self.points = points
-
-        def load(self, token):
-            return self.points
-
-    ref = load_script("painted_store_accuracy")._reference_points
-    assert np.array_equal(ref(Store(painted.copy()), "tok", painted, 4, "ref_store"), painted)
-    # only the keyframe points (time lag 0) count: a reference with extra sweeps still matches
-    sweeps = np.concatenate([painted, painted + np.float32([0, 0, 0, 0, 0.05] + [0] * 11)])
-    assert np.array_equal(ref(Store(sweeps), "tok", painted, 4, "ref_store"), painted)
-    moved = painted.copy()
-    moved[2, 1] += 0.1
-    for other in (painted[:-1], moved):
-        with pytest.raises(DataError, match="ref_store.*sample tok"):
-            ref(Store(other), "tok", painted, 4, "ref_store")
+    # a store painted with another near-range cut holds other points: refused, naming it and the sample
+    with pytest.raises(DataError, match=r"cut.*sample \w+: its \d+ keyframe points are not the store's"):
+        script.main(base + ["--reference", str(tmp_path / "cut")])
