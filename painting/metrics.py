@@ -129,7 +129,9 @@ def bleed_sources(painted: np.ndarray, gt: np.ndarray, boxes: Boxes3D, margin: f
           the ground under its silhouette), not the masks;
       near: it lies within ``margin`` metres of a GT box (every box grown by ``margin`` on each side): a mask
           that overshoots an object's outline;
-      far: anywhere else: a mask where there is no object (a road patch, a building face).
+      far: anywhere else, more than ``margin`` from every object in 3D: a mask where there is no object (a road
+          patch), or one reaching past an object's outline in the image onto what stands behind it (a building
+          face); the split does not tell these two apart.
     """
     if reference is not None and reference.shape != painted.shape:
         raise ValueError(f"reference has shape {reference.shape}, painted {painted.shape}: not the same points")

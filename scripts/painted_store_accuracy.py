@@ -14,7 +14,8 @@ that class, ``bg_share`` the part of those painted from outside every box; ``con
 by their box's channel (row: background, then the classes) and their top-scoring channel (column), so a class
 painted as another (a trailer as truck) shows where ``per_class`` only says "not right". ``bleed_sources`` splits
 the bleeding points by where they come from (``painting.metrics.bleed_sources``): ``near`` within ``--margin``
-metres of a GT box (masks overshooting an object), ``far`` elsewhere (masks where there is no object); with
+metres of a GT box (masks overshooting an object), ``far`` elsewhere (false instances, or masks reaching past an
+object's outline onto what stands behind it); with
 ``--reference`` (a store of the same split and sweeps, e.g. the GT-mask oracle's), first ``reference``: points
 that store paints a foreground class too (painting's parallax, not the masks); ``on_ground`` counts the same
 sources over the bleeding points less than ``--ground-height`` above the ego frame's z = 0 plane (the ground
