@@ -110,6 +110,7 @@ def moving_mask(points: np.ndarray, boxes: Boxes3D, min_speed: float = 1.0) -> n
 
 
 BLEED_SOURCES: tuple[str, ...] = ("reference", "near", "far")
+_REFERENCE, _NEAR, _FAR = range(len(BLEED_SOURCES))
 
 
 def same_points(reference: np.ndarray, painted: np.ndarray) -> bool:
@@ -142,9 +143,9 @@ def bleed_sources(painted: np.ndarray, gt: np.ndarray, boxes: Boxes3D, margin: f
     if reference is not None:
         ref_seen, ref_pred = seen_and_argmax(reference[bleeding])
         by_ref = ref_seen & (ref_pred > 0)
-        out[bleeding[by_ref]] = 0
+        out[bleeding[by_ref]] = _REFERENCE
         rest = bleeding[~by_ref]
     grown = boxes.sizes + 2.0 * margin
     near = points_in_boxes(painted[rest, :3], boxes.centers, grown, boxes.yaws).any(axis=1)
-    out[rest] = np.where(near, 1, 2)
+    out[rest] = np.where(near, _NEAR, _FAR)
     return out

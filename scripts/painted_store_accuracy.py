@@ -48,6 +48,7 @@ def main(argv=None) -> int:
     from scenes import NuScenesReader
     from scenes.classes import DETECTION_CLASSES
     from scenes.errors import DataError
+    from scenes.geometry import transform_points
     from scenes.layout import RAW_FIELDS
 
     store = PaintedStore(args.store)
@@ -78,7 +79,7 @@ def main(argv=None) -> int:
                 raise DataError(args.reference, "--reference", f"sample {token}: its {len(ref)} keyframe points are not "
                                 f"the store's {len(painted)}; paint both from the same split and sweeps")
         src = bleed_sources(painted, gt, boxes, args.margin, ref)
-        ego_z = painted[:, :3] @ sample.lidar2ego[2, :3] + sample.lidar2ego[2, 3]
+        ego_z = transform_points(sample.lidar2ego, painted[:, :3].astype(np.float64))[:, 2]
         for row, sel in enumerate((src >= 0, (src >= 0) & (ego_z < args.ground_height))):
             by_source[row] += np.bincount(src[sel], minlength=len(BLEED_SOURCES))
     samples = len(reader.sample_tokens)
