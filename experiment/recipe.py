@@ -199,6 +199,9 @@ class Recipe:
             if p.seg_cross_class_iou < 1:  # likewise
                 src_args += ["--seg-cross-class-iou", str(p.seg_cross_class_iou)]
                 src_key["cross_class_iou"] = p.seg_cross_class_iou
+            if p.seg_depth_gate is not None:  # likewise
+                src_args += ["--seg-depth-gate", str(p.seg_depth_gate)]
+                src_key["depth_gate_margin"] = p.seg_depth_gate
             if p.seg_precision is not None:  # likewise; "auto" keys as "auto": the store records what it ran
                 src_args += ["--seg-precision", p.seg_precision]
                 src_key["precision"] = p.seg_precision

@@ -129,8 +129,9 @@ class JobReport:
 
 def paint_sample(sample: Sample, source: ScoreSource, config: PaintConfig) -> np.ndarray:
     """Painted [N, PAINTED_DIMS] points of one sample (scenes.layout)."""
-    maps = source.score_maps(sample)
-    return paint_with_config(sample.points, views_from_sample(sample, maps), config).painted
+    both = getattr(source, "score_maps_and_depth_windows", None)
+    maps, windows = both(sample) if both is not None else (source.score_maps(sample), None)
+    return paint_with_config(sample.points, views_from_sample(sample, maps, depth_windows=windows), config).painted
 
 
 # -------------------------------------------------------------------------------- worker side

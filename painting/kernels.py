@@ -197,8 +197,8 @@ def _box_outside(planes, v, box):
 
 @nb.njit(cache=True, error_model="numpy")
 def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half, min_depth,
-                  use_occ, zbuf, zoff, zgw, ccol, crow, coff, roff, occ_scale, abs_tol, xs, ys, zs, dz, du, dw, ok,
-                  box, rows, rsum, cnt, sbits, obits, bad, out):
+                  use_occ, zbuf, zoff, zgw, ccol, crow, coff, roff, occ_scale, abs_tol, win_addr, xs, ys, zs, dz, du,
+                  dw, ok, box, rows, rsum, cnt, sbits, obits, gbits, bad, out):
     """Stage 1 of a chunk: the raw channels, and for every camera the raw score row (and its sum) of every
     point it sees. A point's first row goes straight into its output row (the common one-camera case then
     needs no copy); further rows go to the scratch ``rows``."""
@@ -207,6 +207,7 @@ def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, 
     cnt[:m] = 0
     sbits[:m] = 0
     obits[:m] = 0
+    gbits[:m] = 0
     for il in range(m):
         i = np.uint64(i0 + il)
         for c in range(RAW):
@@ -222,6 +223,9 @@ def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, 
         sx, sy = mscale[v, 0], mscale[v, 1]
         mh, mw = mshape[v, 0], mshape[v, 1]
         sc, sr, scol = mstride[v, 0], mstride[v, 1], mstride[v, 2]
+        # the camera's depth window (C-contiguous float32 [2, mh, mw]: near, far), or none (address 0)
+        has_win = win_addr[v] != 0
+        win = nb.carray(_f32_pointer(win_addr[v]), (2 * mh * mw if has_win else 0,))
         _project_chunk(xs, ys, zs, m, mats, v, bounds[v, 0], bounds[v, 1], min_depth, dz, du, dw, ok)
         for il in range(m):
             if not ok[il]:
@@ -236,6 +240,11 @@ def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, 
                     continue
             mc = min(np.int64(np.floor(du[il] * sx)), mw - 1)
             mr = min(np.int64(np.floor(dw[il] * sy)), mh - 1)
+            if has_win:
+                w = np.uint64(mr * mw + mc)
+                if not (d >= win[w] and d <= win[w + np.uint64(mh * mw)]):
+                    gbits[il] |= 1 << v
+                    continue
             base = mr * sr + mc * scol
             k = cnt[il]
             # Row k of this point: its output row for the first camera, else scratch row il * nv + k - 1.
@@ -280,7 +289,7 @@ def _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, 
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, acc, order, out, seen, occluded):
+def _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, gbits, acc, order, out, seen, occluded, gated):
     """Stage 2 of a chunk: renormalise each point's rows and combine them by the policy into its output row."""
     one = np.float32(1.0)
     zero = np.float32(0.0)
@@ -288,6 +297,7 @@ def _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, acc, order,
         i = np.uint64(i0 + il)      # unsigned: no negative-index wrap code in the common paths
         seen[i] = sbits[il]
         occluded[i] = obits[il]
+        gated[i] = gbits[il]
         k = cnt[il]
         if k == 0:
             for c in range(NS):
@@ -344,8 +354,8 @@ def _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, acc, order,
 
 @nb.njit(parallel=True, cache=True, error_model="numpy")
 def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half, min_depth,
-                 policy, use_occ, zbuf, zoff, zgw, ccol, crow, coff, roff, rel_tol, abs_tol, nthreads, out, seen, occluded,
-                 bad):
+                 policy, use_occ, zbuf, zoff, zgw, ccol, crow, coff, roff, rel_tol, abs_tol, win_addr, nthreads, out, seen,
+                 occluded, gated, bad):
     """Paint ``points`` [N, RAW] into ``out`` [N, RAW + NS] (see ``painting.paint.paint``).
 
     mats [V, 12] the top three rows of each lidar2img; planes [V, 5, 4] float64 frustum half-spaces (chunks
@@ -353,9 +363,10 @@ def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr
     mscale [V, 2] map pixels per image pixel (sx, sy); mshape [V, 2] map (h, w); mstride [V, 3] element
     strides (channel, row, col) into camera v's flat map buffer of ``map_len[v]`` elements at address
     ``map_addr[v]``, float16 (bits) where ``map_half[v]`` else float32; zbuf the dilated z-buffers
-    (flat, camera v at zoff[v], width zgw[v]; pixel -> cell tables as in ``zbuffer_kernel``). seen /
-    occluded [N] get bit v set when
-    camera v paints / is refused by the occlusion filter; bad[v] is set when camera v's map holds a pixel
+    (flat, camera v at zoff[v], width zgw[v]; pixel -> cell tables as in ``zbuffer_kernel``); win_addr [V]
+    the address of camera v's C-contiguous float32 [2, h, w] depth window (near, far per map pixel), 0 for
+    none. seen / occluded / gated [N] get bit v set when camera v paints / is refused by the occlusion
+    filter / by its depth window (a depth outside [near, far], NaN included); bad[v] is set when camera v's map holds a pixel
     that is negative, not finite or sums to <= 0 (that pixel is skipped). This parallel shell only hands out
     chunks: the work is in two plain functions, which keeps numba's (slow) parallel compilation small.
     """
@@ -370,6 +381,7 @@ def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr
         cnt = np.empty(CHUNK, np.int64)
         sbits = np.empty(CHUNK, np.int64)
         obits = np.empty(CHUNK, np.int64)
+        gbits = np.empty(CHUNK, np.int64)
         xs = np.empty(CHUNK, np.float32)
         ys = np.empty(CHUNK, np.float32)
         zs = np.empty(CHUNK, np.float32)
@@ -384,9 +396,10 @@ def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr
             i0 = ch * CHUNK
             m = min(n, i0 + CHUNK) - i0
             _gather_chunk(points, i0, m, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half,
-                          min_depth, use_occ, zbuf, zoff, zgw, ccol, crow, coff, roff, occ_scale, abs_tol, xs, ys,
-                          zs, dz, du, dw, ok, box, rows, rsum, cnt, sbits, obits, bad, out)
-            _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, acc, order, out, seen, occluded)
+                          min_depth, use_occ, zbuf, zoff, zgw, ccol, crow, coff, roff, occ_scale, abs_tol, win_addr,
+                          xs, ys, zs, dz, du, dw, ok, box, rows, rsum, cnt, sbits, obits, gbits, bad, out)
+            _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, gbits, acc, order, out, seen, occluded,
+                           gated)
 
 
 @nb.njit(parallel=True, cache=True, error_model="numpy")

@@ -3,7 +3,8 @@
 Output (docs/CONVENTIONS.md, "Points"): float32 [N, PAINTED_DIMS] (scenes.layout) = the raw channels, then [background, car, ..., barrier].
 A point is *seen* by a camera when its camera depth exceeds ``min_depth`` (no point behind or at a camera is
 ever painted), its pixel floor(uv + 0.5) lies inside the image, its map pixel's scores are valid, and (with
-the occlusion filter on) the camera's dilated z-buffer has no much nearer surface at that pixel. Each seen
+the occlusion filter on) the camera's dilated z-buffer has no much nearer surface at that pixel, and (where the
+view has a depth window) its depth lies inside its map pixel's window. Each seen
 camera's scores are renormalised to sum to 1; the cameras that see a point are combined by the policy:
 
 - ``max_foreground`` (default): the camera with the highest foreground confidence 1 - background wins;
@@ -35,13 +36,15 @@ MAX_CAMERAS = 32   # the seen_by bit masks are uint32
 
 @dataclass(frozen=True, eq=False)
 class PaintResult:
-    """painted [N, PAINTED_DIMS] float32; seen_by / occluded_by [N] uint32: bit v set when ``views[v]`` painted the
-    point / refused it as occluded; cameras: the view names in bit order."""
+    """painted [N, PAINTED_DIMS] float32; seen_by / occluded_by / gated_by [N] uint32: bit v set when ``views[v]``
+    painted the point / refused it as occluded / refused it as outside its depth window; cameras: the view names
+    in bit order."""
 
     painted: np.ndarray
     seen_by: np.ndarray
     occluded_by: np.ndarray
     cameras: tuple[str, ...]
+    gated_by: np.ndarray | None = None
 
 
 def _flat_map(scores: np.ndarray) -> tuple[np.ndarray, tuple[int, int, int]]:
@@ -92,6 +95,8 @@ class _KernelCameras:
     map_addr: np.ndarray   # [V] int64
     map_len: np.ndarray    # [V] int64
     map_half: np.ndarray   # [V] bool: float16 bits (else float32)
+    windows: tuple         # the depth windows (None where a view has none): holding them keeps win_addr valid
+    win_addr: np.ndarray   # [V] int64, 0 for no window
 
     @staticmethod
     def pack(views: Sequence[CameraView], min_depth: float) -> "_KernelCameras":
@@ -111,7 +116,8 @@ class _KernelCameras:
             np.array([v.map_scale for v in views], np.float32).reshape(nv, 2),
             np.array([v.scores.shape[1:] for v in views], np.int64).reshape(nv, 2), mstride, tuple(flats),
             np.array([f.ctypes.data for f in flats], np.int64), np.array([len(f) for f in flats], np.int64),
-            np.array([f.dtype == np.uint16 for f in flats], np.bool_))
+            np.array([f.dtype == np.uint16 for f in flats], np.bool_), tuple(v.depth_window for v in views),
+            np.array([0 if v.depth_window is None else v.depth_window.ctypes.data for v in views] or [0], np.int64))
 
 
 def focal_length_px(lidar2img: np.ndarray) -> float:
@@ -193,16 +199,17 @@ def paint_detailed(points: np.ndarray, views: Sequence[CameraView], policy: str 
     out = _check_out(out, n)
     seen = np.empty(n, np.uint32)
     occluded = np.empty(n, np.uint32)
+    gated = np.empty(n, np.uint32)
     bad = np.zeros(max(nv, 1), np.uint8)
     kernels.paint_kernel(pts, cams.mats, cams.planes, cams.bounds, cams.mscale, cams.mshape, cams.mstride,
                          cams.map_addr, cams.map_len, cams.map_half, md, POLICIES.index(policy), bool(occ.enabled),
                          zb.zbuf, zb.zoff, zb.zgw, zb.ccol, zb.crow, zb.coff, zb.roff, np.float32(occ.rel_tol),
-                         np.float32(occ.abs_tol), nb.get_num_threads(), out, seen, occluded, bad)
+                         np.float32(occ.abs_tol), cams.win_addr, nb.get_num_threads(), out, seen, occluded, gated, bad)
     if bad[:nv].any():
         names = [views[v].name for v in np.flatnonzero(bad[:nv])]
         raise DataError(None, f"scores[{', '.join(names)}]",
                         "score map holds pixels that are negative, NaN/inf or sum to <= 0 where points land")
-    return PaintResult(out, seen, occluded, tuple(v.name for v in views))
+    return PaintResult(out, seen, occluded, tuple(v.name for v in views), gated)
 
 
 def paint(points: np.ndarray, views: Sequence[CameraView], policy: str = DEFAULT_POLICY,

@@ -56,6 +56,9 @@ def reference_paint(points: np.ndarray, views: list[CameraView], policy: str = "
         h, w = view.scores.shape[1:]
         mc = np.minimum(np.floor(uh[idx] * sx).astype(np.int64), w - 1)
         mr = np.minimum(np.floor(wh[idx] * sy).astype(np.int64), h - 1)
+        if view.depth_window is not None:   # refused outside [near, far] of its map pixel
+            inside = (d[idx] >= view.depth_window[0, mr, mc]) & (d[idx] <= view.depth_window[1, mr, mc])
+            idx, mc, mr = idx[inside], mc[inside], mr[inside]
         g = view.scores[:, mr, mc].T.astype(F32)                       # [M, NUM_SCORE_CHANNELS]
         s = g[:, 0].copy()
         for c in range(1, g.shape[1]):

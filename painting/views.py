@@ -34,6 +34,10 @@ class CameraView:
     scores: (11, h, w) float16/float32 class scores, background first, summing to 1 per pixel; any
         resolution (see the module docstring) and any positive strides (a channel-last buffer seen through
         ``np.moveaxis(hwc, -1, 0)`` is read in place and gathers faster).
+    depth_window: optional (2, h, w) [near, far] camera depths in metres, one pair per score-map pixel: the
+        camera refuses a point whose depth lies outside its pixel's window (``PaintResult.gated_by``), as the
+        occlusion filter refuses an occluded one. A source that knows at what depth its pixel's answer holds
+        gives one (``seg2d.depth_gate``); (0, inf) leaves a pixel open. Stored as C-contiguous float32.
     """
 
     name: str
@@ -41,6 +45,7 @@ class CameraView:
     width: int
     height: int
     scores: np.ndarray
+    depth_window: np.ndarray | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "lidar2img", check_matrix(self.lidar2img, (4, 4), f"{self.name}.lidar2img"))
@@ -54,6 +59,8 @@ class CameraView:
             raise DataError(None, f"{self.name}.scores", f"empty score map {s.shape}")
         if s.dtype not in (np.float16, np.float32, np.float64):
             raise DataError(None, f"{self.name}.scores", f"expected float16/32/64 scores, got {s.dtype}")
+        if self.depth_window is not None:
+            object.__setattr__(self, "depth_window", _check_window(self.depth_window, s.shape[1:], self.name))
 
     @property
     def map_scale(self) -> tuple[float, float]:
@@ -61,9 +68,23 @@ class CameraView:
         return self.scores.shape[2] / self.width, self.scores.shape[1] / self.height
 
 
+def _check_window(w: np.ndarray, hw: tuple[int, int], name: str) -> np.ndarray:
+    """A (2, h, w) depth window as C-contiguous float32, or a DataError naming the camera's field."""
+    field = f"{name}.depth_window"
+    if not isinstance(w, np.ndarray) or w.shape != (2, *hw):
+        raise DataError(None, field, f"expected a (2, {hw[0]}, {hw[1]}) array like the score map, got "
+                                     f"{getattr(w, 'shape', type(w))}")
+    w = np.ascontiguousarray(w, dtype=np.float32)
+    if np.isnan(w).any() or (w[0] < 0).any() or (w[0] > w[1]).any():
+        raise DataError(None, field, "needs 0 <= near <= far at every pixel (no NaN)")
+    return w
+
+
 def views_from_sample(sample: Sample, score_maps: Mapping[str, np.ndarray],
-                      cameras: Sequence[str] | None = None) -> list[CameraView]:
-    """One view per camera of ``sample`` (or of ``cameras``), with that camera's score map."""
+                      cameras: Sequence[str] | None = None,
+                      depth_windows: Mapping[str, np.ndarray] | None = None) -> list[CameraView]:
+    """One view per camera of ``sample`` (or of ``cameras``), with that camera's score map (and its depth
+    window, where ``depth_windows`` has one)."""
     names = list(sample.cameras) if cameras is None else list(cameras)
     views = []
     for name in names:
@@ -72,5 +93,6 @@ def views_from_sample(sample: Sample, score_maps: Mapping[str, np.ndarray],
         if name not in score_maps:
             raise DataError(None, f"score_maps[{name}]", f"no score map for camera {name} of sample {sample.token!r}")
         cam = sample.cameras[name]
-        views.append(CameraView(name, sample.lidar2img(name), cam.width, cam.height, score_maps[name]))
+        window = None if depth_windows is None else depth_windows.get(name)
+        views.append(CameraView(name, sample.lidar2img(name), cam.width, cam.height, score_maps[name], window))
     return views

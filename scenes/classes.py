@@ -10,6 +10,22 @@ NUM_CLASSES = len(DETECTION_CLASSES)
 CLASS_TO_ID: dict[str, int] = {name: i for i, name in enumerate(DETECTION_CLASSES)}
 # The score-map channels (background first, then these classes) are defined in scenes.layout.
 
+# Mean box size (w, l, h) in metres of each class over the nuScenes v1.0 training annotations, in the order
+# above: the class-size prior that PointPillars/SECOND-style nuScenes configurations use as anchors. Only
+# priors use it (seg2d.depth_gate's depth extent of an instance); nothing is fitted to it.
+MEAN_SIZE_WLH: tuple[tuple[float, float, float], ...] = (
+    (1.95, 4.61, 1.72),    # car
+    (2.46, 6.74, 2.73),    # truck
+    (2.94, 11.19, 3.47),   # bus
+    (2.87, 12.01, 3.82),   # trailer
+    (2.73, 6.38, 3.13),    # construction_vehicle
+    (0.66, 0.73, 1.76),    # pedestrian
+    (0.76, 2.10, 1.44),    # motorcycle
+    (0.60, 1.68, 1.27),    # bicycle
+    (0.40, 0.40, 1.06),    # traffic_cone
+    (2.49, 0.49, 0.98),    # barrier
+)
+
 # nuScenes category -> detection class, exactly the devkit's `category_to_detection_name`. Categories not
 # listed (animals, personal mobility, strollers, wheelchairs, debris, bicycle racks, ...) have no class.
 CATEGORY_TO_DETECTION: dict[str, str] = {

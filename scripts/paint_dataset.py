@@ -7,7 +7,9 @@
         [--set occlusion.enabled=true] [--preview PNG [--preview-token TOKEN]]
 
 Score sources: --seg a seg2d checkpoint (seg2d.paint_source.SegmenterPaintSource, torch; --seg-min-score paints only
-instances scoring at least that, --seg-cross-class-iou suppresses overlapping detections across classes); --oracle the ground-truth
+instances scoring at least that, --seg-cross-class-iou suppresses overlapping detections across classes,
+--seg-depth-gate M refuses points outside their instance's LiDAR depth +- class extent + M metres,
+seg2d.depth_gate); --oracle the ground-truth
 masks DATAROOT/VERSION/instance_masks.json (the "oracle painting" row only); --scores a score-map directory
 (painting.sources: DIR/score_maps.json + DIR/<camera sample_data token>.npy float16 (11, h, w)).
 --data may also be a folder holding one exported keyframe (sample.json, as tests/data/nuscenes_sample);
@@ -90,6 +92,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seg-cross-class-iou", type=float, default=1.0,
                     help="keep only the higher-scoring of two seg2d detections of different classes whose boxes "
                          "overlap by more than this IoU (default 1: off)")
+    ap.add_argument("--seg-depth-gate", type=float, default=None, metavar="METRES",
+                    help="refuse, per camera, a point whose depth lies outside the depth window of the instance "
+                         "painting its pixel: that instance's median keyframe-LiDAR depth +- half its class's "
+                         "mean box diagonal + METRES (seg2d.depth_gate; default: off)")
     ap.add_argument("--seg-map-size", choices=("model", "image"), default="model",
                     help="seg2d score maps at the model's input resolution (default) or the camera's")
     ap.add_argument("--seg-precision", choices=PRECISIONS, default=None,
@@ -119,7 +125,7 @@ def main(argv=None) -> int:
 
             factory = functools.partial(SegmenterPaintSource, args.seg, args.seg_input_scale, args.device,
                                         args.seg_min_score, args.seg_map_size, args.seg_precision,
-                                        args.seg_cross_class_iou)
+                                        args.seg_cross_class_iou, args.seg_depth_gate)
         elif args.oracle:
             if spec.version == SAMPLE_JSON:
                 raise DataError(data, "--oracle", "an exported keyframe has no instance masks")

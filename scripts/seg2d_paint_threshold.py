@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
-r"""Choose painting's detection threshold (``min_score``) and cross-class suppression (``cross_class_iou``) on
-held-out TRAINING scenes, from the 3D boxes only.
+r"""Choose painting's detection threshold (``min_score``), cross-class suppression (``cross_class_iou``) and
+depth gate (``--seg-depth-gate``) on held-out TRAINING scenes, from the 3D boxes only.
 
     .venv/bin/python scripts/seg2d_paint_threshold.py --ckpt runs/lc/boxinst_lr0.0003/snapshots/model_003000.pt \
         --data runs/benchmark/world --split configs/splits/benchmark_train_holdout.json --out runs/paint_thresh
@@ -9,9 +9,10 @@ The checkpoint must not have trained on the split (the learning-curve models tra
 ``benchmark_train_fit`` and hold ``benchmark_train_holdout`` out). Each keyframe's points are painted with
 the segmenter's score maps, keeping only instances scoring >= t, for every t, and for every cross-class
 IoU u (1: off) only the higher-scoring of two detections of different classes whose boxes overlap by more
-than u; with the occlusion filter off and on. Against the ground-truth 3D boxes (the weak labels training
-sees; no masks): ``bg_bleed`` (seen points outside every box painted a class), ``fg_recall`` (seen object
-points painted their box's class) and their balance ``(fg_recall + 1 - bg_bleed) / 2``, which picks (t, u).
+than u; for every depth-gate margin g (off, or seg2d.depth_gate's windows at g metres from the keyframe
+LiDAR: a gated point is not painted by that camera); with the occlusion filter off and on. Against the ground-truth 3D boxes (the weak labels training
+sees; no masks): ``bg_bleed`` (points in view outside every box painted a class), ``fg_recall`` (object
+points in view painted their box's class; in view = painted or refused by some camera, see ``_counts``) and their balance ``(fg_recall + 1 - bg_bleed) / 2``, which picks (t, u).
 Reported beside them: ``fg_other`` (seen object points painted another object class: the confusion
 cross-class suppression targets), and the soft scores the detector reads, ``fg_own_score`` (mean score of
 the box's class on seen object points), ``bg_score`` (mean background score on seen background points) and
@@ -33,12 +34,18 @@ COUNTS = ("bg_seen", "bg_fg", "fg_seen", "fg_right", "fg_other_class")
 SUMS = ("fg_own_score_sum", "bg_score_sum")
 
 
-def _counts(painted: np.ndarray, gt: np.ndarray) -> np.ndarray:
-    """[COUNTS + SUMS] of one painted cloud against its points' box channels (float64: exact for counts)."""
+def _counts(res, gt: np.ndarray) -> np.ndarray:
+    """[COUNTS + SUMS] of one ``PaintResult`` against its points' box channels (float64: exact for counts).
+
+    "Seen" here is *in view*: painted by a camera or refused by one (occluded, or outside its depth window).
+    A refused point counts as painted nothing, so a filter that refuses points cannot raise the rates by
+    shrinking their denominators (with neither filter on, in view and painted are the same points)."""
     from scenes.layout import SCORES_START
     from painting.metrics import seen_and_argmax
 
-    seen, pred = seen_and_argmax(painted)
+    painted = res.painted
+    _, pred = seen_and_argmax(painted)
+    seen = (res.seen_by | res.occluded_by | res.gated_by) != 0
     fg = gt > 0
     scores = painted[:, SCORES_START:].astype(np.float64)
     own = np.take_along_axis(scores, gt[:, None], axis=1)[:, 0]  # the box's channel (background outside boxes)
@@ -64,9 +71,12 @@ def main(argv=None) -> int:
     ap.add_argument("--thresholds", type=float, nargs="+", default=[0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
     ap.add_argument("--cross-class-ious", type=float, nargs="+", default=[1.0],
                     help="cross-class suppression IoUs to try (1: off, the default alone)")
+    ap.add_argument("--depth-gate-margins", nargs="+", default=["off"],
+                    help="depth-gate margins in metres to try ('off': no gate, the default alone)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
+    gates = [None if g == "off" else float(g) for g in args.depth_gate_margins]
 
     import torch
     from tqdm import tqdm
@@ -80,7 +90,9 @@ def main(argv=None) -> int:
     from scenes.fileio import atomic_write_json
     from scenes.provenance import git_commit
     from scenes.splits import split_label
+    from seg2d.depth_gate import depth_windows
     from seg2d.inference import SegmenterScoreSource, combine_scores, predict
+    from seg2d.paint_source import keyframe_points_in_view
 
     torch.set_num_threads(args.threads)
     set_threads(args.threads)     # the paint kernels' threads, as many as torch's
@@ -89,33 +101,37 @@ def main(argv=None) -> int:
     reader = NuScenesReader(args.data, args.version, args.split, nsweeps=1)
     configs = {"occlusion off": load_paint_config(None, ["occlusion.enabled=false"]),
                "occlusion on": load_paint_config(None, ["occlusion.enabled=true"])}
-    grid = [(t, u) for u in args.cross_class_ious for t in args.thresholds]
-    counts = {(occ, t, u): np.zeros(len(COUNTS) + len(SUMS)) for occ in configs for t, u in grid}
+    grid = [(t, u, g) for g in gates for u in args.cross_class_ious for t in args.thresholds]
+    counts = {(occ, *key): np.zeros(len(COUNTS) + len(SUMS)) for occ in configs for key in grid}
     for sample in tqdm(reader, desc=f"{label} keyframes"):
         names = list(sample.cameras)
         images = [sample.cameras[n].image for n in names]
         raws = predict(src.model, images, src.input_scale)
         gt, _ = gt_channels(sample.points, sample.boxes)
-        for t, u in grid:
-            maps = {n: combine_scores(_filtered(r, t, u), src.num_classes,
-                                      im.shape[:2]).numpy() for n, r, im in zip(names, raws, images)}
-            views = views_from_sample(sample, maps)
+        seen = [keyframe_points_in_view(sample, n) for n in names] if any(g is not None for g in gates) else None
+        for t, u, g in grid:
+            kept = [_filtered(r, t, u) for r in raws]
+            maps = {n: combine_scores(r, src.num_classes, im.shape[:2]).numpy() for n, r, im in zip(names, kept, images)}
+            windows = None if g is None else {n: depth_windows(r, *pts, im.shape[:2], im.shape[:2], g)
+                                              for n, r, im, pts in zip(names, kept, images, seen)}
+            views = views_from_sample(sample, maps, depth_windows=windows)
             for occ, cfg in configs.items():
-                counts[(occ, t, u)] += _counts(paint_with_config(sample.points, views, cfg).painted, gt)
+                counts[(occ, t, u, g)] += _counts(paint_with_config(sample.points, views, cfg), gt)
 
-    rows = [{"occlusion": occ, "min_score": t, "cross_class_iou": u, **_rates(c),
+    rows = [{"occlusion": occ, "min_score": t, "cross_class_iou": u, "depth_gate": g, **_rates(c),
              **{k: int(v) for k, v in zip(COUNTS, c)}, **{k: float(v) for k, v in zip(SUMS, c[len(COUNTS):])}}
-            for (occ, t, u), c in counts.items()]
+            for (occ, t, u, g), c in counts.items()]
+    knobs = ("min_score", "cross_class_iou", "depth_gate")
     best = {occ: max((r for r in rows if r["occlusion"] == occ), key=lambda r: r["balanced"]) for occ in configs}
-    best = {occ: {"min_score": r["min_score"], "cross_class_iou": r["cross_class_iou"]} for occ, r in best.items()}
-    print("| occlusion | min_score | cross_class_iou | bg_bleed % | fg_recall % | balanced % | fg_other % | "
-          "fg_own_score % | bg_score % | soft_balanced % |\n|---|---|---|---|---|---|---|---|---|---|")
+    best = {occ: {k: r[k] for k in knobs} for occ, r in best.items()}
+    print("| occlusion | min_score | cross_class_iou | depth gate (m) | bg_bleed % | fg_recall % | balanced % | "
+          "fg_other % | fg_own_score % | bg_score % | soft_balanced % |\n|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        pick = {"min_score": r["min_score"], "cross_class_iou": r["cross_class_iou"]}
-        mark = " **best balance**" if best[r["occlusion"]] == pick else ""
-        print(f"| {r['occlusion']} | {r['min_score']:.2f}{mark} | {r['cross_class_iou']:.2f} | {r['bg_bleed']:.1f} | "
-              f"{r['fg_recall']:.1f} | {r['balanced']:.1f} | {r['fg_other']:.1f} | {r['fg_own_score']:.1f} | "
-              f"{r['bg_score']:.1f} | {r['soft_balanced']:.1f} |")
+        mark = " **best balance**" if best[r["occlusion"]] == {k: r[k] for k in knobs} else ""
+        gate = "off" if r["depth_gate"] is None else f"{r['depth_gate']:g}"
+        print(f"| {r['occlusion']} | {r['min_score']:.2f}{mark} | {r['cross_class_iou']:.2f} | {gate} | "
+              f"{r['bg_bleed']:.1f} | {r['fg_recall']:.1f} | {r['balanced']:.1f} | {r['fg_other']:.1f} | "
+              f"{r['fg_own_score']:.1f} | {r['bg_score']:.1f} | {r['soft_balanced']:.1f} |")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "paint_threshold.json", {
@@ -137,15 +153,21 @@ def _filtered(raw, t: float, u: float):
 
 
 def _plot(rows: list[dict], split: str, png: Path) -> None:
-    """One panel per rate, against min_score (or, when several were swept, the cross-class IoU, 1 = off):
-    a colour per value of the other knob, occlusion off solid and on dashed."""
+    """One panel per rate, against min_score (or, when several were swept, the depth-gate margin, drawn at -1
+    when off, else the cross-class IoU, 1 = off): a colour per min_score (or cross-class IoU), occlusion off
+    solid and on dashed. Rows of other knob values than the first are left out of the plot (not the table)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    by_iou = len({r["cross_class_iou"] for r in rows}) > 1
-    x_key, group_key = ("cross_class_iou", "min_score") if by_iou else ("min_score", "cross_class_iou")
+    rows = [dict(r, depth_gate=-1.0 if r["depth_gate"] is None else r["depth_gate"]) for r in rows]
+    by_gate = len({r["depth_gate"] for r in rows}) > 1
+    by_iou = not by_gate and len({r["cross_class_iou"] for r in rows}) > 1
+    x_key, group_key = (("depth_gate", "min_score") if by_gate else ("cross_class_iou", "min_score") if by_iou
+                        else ("min_score", "cross_class_iou"))
+    fixed = {k: rows[0][k] for k in ("min_score", "cross_class_iou", "depth_gate") if k not in (x_key, group_key)}
+    rows = [r for r in rows if all(r[k] == v for k, v in fixed.items())]
     metrics = ("balanced", "soft_balanced", "fg_recall", "bg_bleed", "fg_other")
     groups = sorted({r[group_key] for r in rows})
     fig, axes = plt.subplots(1, len(metrics), figsize=(3.2 * len(metrics), 3.2))
@@ -156,7 +178,7 @@ def _plot(rows: list[dict], split: str, png: Path) -> None:
                 ax.plot([r[x_key] for r in rs], [r[key] for r in rs], style, color=colour, marker=".",
                         label=f"{group_key} {g:g}, {occ}")
         ax.set_title(f"{key} %", fontsize=9)
-        ax.set_xlabel(x_key + (" (1: off)" if by_iou else ""), fontsize=8)
+        ax.set_xlabel(x_key + (" (1: off)" if by_iou else " m (-1: off)" if by_gate else ""), fontsize=8)
     axes[0].legend(fontsize=6)
     fig.suptitle(f"{split}: keyframe points vs GT 3D boxes", fontsize=9)
     fig.tight_layout()

@@ -240,10 +240,13 @@ class SegmenterScoreSource:
             full-resolution maps cost more than the network.
         cross_class_iou: below 1, keep only the higher-scoring of two detections of different classes whose
             boxes overlap by more than this (``fcos_postprocess.cross_class_keep``; 1: off).
+        depth_gate_margin: with :meth:`score_maps_and_windows`, the margin in metres of each map's depth
+            windows (``seg2d.depth_gate``); None: no windows.
     """
 
     def __init__(self, model: LWSISModel, input_scale: float = 1.0, batch_size: int = 2,
-                 min_score: float = 0.0, map_size: str = "image", cross_class_iou: float = 1.0) -> None:
+                 min_score: float = 0.0, map_size: str = "image", cross_class_iou: float = 1.0,
+                 depth_gate_margin: float | None = None) -> None:
         check_input_scale(input_scale, "input_scale")
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -255,6 +258,9 @@ class SegmenterScoreSource:
         if not 0.0 < cross_class_iou <= 1.0:
             raise ValueError(f"cross_class_iou must be in (0, 1], got {cross_class_iou}")
         self.cross_class_iou = cross_class_iou
+        if depth_gate_margin is not None and not depth_gate_margin >= 0:
+            raise ValueError(f"depth_gate_margin must be >= 0 metres or None, got {depth_gate_margin}")
+        self.depth_gate_margin = depth_gate_margin
         self.model = inference_copy(model)
         self.input_scale, self.batch_size, self.min_score = input_scale, batch_size, min_score
         self.num_classes = model.fcos.num_classes
@@ -263,7 +269,7 @@ class SegmenterScoreSource:
     def from_checkpoint(
         cls, path: str | Path, input_scale: float | None = None, batch_size: int = 2, device: str = "cpu",
         min_score: float = 0.0, map_size: str = "image", precision: str | None = None,
-        cross_class_iou: float = 1.0,
+        cross_class_iou: float = 1.0, depth_gate_margin: float | None = None,
     ) -> "SegmenterScoreSource":
         """``input_scale=None`` runs the model at the scale it was trained at (``input.scale``): the
         receptive fields and FCOS levels were learned at that object size, so full-resolution input shifts
@@ -280,7 +286,7 @@ class SegmenterScoreSource:
         if dtype is not None:
             model.set_compute(dtype, cfg.compute.channels_last)
         return cls(model, cfg.input.scale if input_scale is None else input_scale, batch_size, min_score,
-                   map_size, cross_class_iou)
+                   map_size, cross_class_iou, depth_gate_margin)
 
     def _predictions(self, images: Sequence[np.ndarray]) -> Iterator[tuple[RawPrediction, np.ndarray]]:
         """(raw prediction, image) of each image, run ``batch_size`` images at a time."""
@@ -300,8 +306,29 @@ class SegmenterScoreSource:
             out.append(BinaryInstances(inst.boxes, inst.scores, inst.classes, binary_masks(raw, im.shape[:2], threshold)))
         return out
 
+    def _map_hw(self, raw: RawPrediction, image: np.ndarray) -> tuple[int, int]:
+        return image.shape[:2] if self.map_size == "image" else raw.image_size
+
     def score_maps(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
         """One (NUM_SCORE_CHANNELS, h, w) float32 map per image, at the resolution ``map_size`` names."""
-        return [np.asarray(combine_scores(raw, self.num_classes, im.shape[:2] if self.map_size == "image" else
-                                          raw.image_size).cpu().numpy(), dtype=np.float32)  # no copy of float32
+        return [np.asarray(combine_scores(raw, self.num_classes, self._map_hw(raw, im)).cpu().numpy(),
+                           dtype=np.float32)  # no copy of float32
                 for raw, im in self._predictions(images)]
+
+    def score_maps_and_windows(self, images: Sequence[np.ndarray],
+                               points: Sequence[tuple[np.ndarray, np.ndarray]]
+                               ) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
+        """``score_maps`` plus each map's (2, h, w) depth window (``seg2d.depth_gate``), from ``points``: per
+        image, (uv [P, 2], depth [P]) of its keyframe LiDAR points in view. Windows are None without a
+        ``depth_gate_margin``."""
+        from .depth_gate import depth_windows
+
+        if len(points) != len(images):
+            raise ValueError(f"{len(points)} point sets for {len(images)} images")
+        maps, windows = [], []
+        for (raw, im), (uv, depth) in zip(self._predictions(images), points):
+            hw = self._map_hw(raw, im)
+            maps.append(np.asarray(combine_scores(raw, self.num_classes, hw).cpu().numpy(), dtype=np.float32))
+            windows.append(None if self.depth_gate_margin is None else
+                           depth_windows(raw, uv, depth, im.shape[:2], hw, self.depth_gate_margin))
+        return maps, windows

@@ -2,7 +2,8 @@
 
 painting never imports seg2d or torch, and seg2d does not import painting: this class simply has the two
 methods painting calls, ``score_maps(sample)`` and ``describe()`` (and the optional ``prepare(sample)``,
-which painting's job calls in its reader thread). Scripts and the experiment recipe
+which painting's job calls in its reader thread, and ``score_maps_and_depth_windows(sample)``, which it calls
+instead of ``score_maps`` when the source has one). Scripts and the experiment recipe
 build it; painting's job runs it (one per worker process).
 """
 from __future__ import annotations
@@ -32,11 +33,13 @@ class SegmenterPaintSource:
         precision: the network's inference precision, fp32, bf16 or auto (None: the checkpoint's
             ``compute.precision``; ``SegmenterScoreSource.from_checkpoint``).
         cross_class_iou: below 1, suppress detections across classes at this box IoU (``SegmenterScoreSource``).
+        depth_gate_margin: metres; gate each camera's painting by the depth windows of ``seg2d.depth_gate``,
+            from the sample's keyframe LiDAR (None: no gate).
     """
 
     def __init__(self, checkpoint: str | Path, input_scale: float | None = None, device: str = "cpu",
                  min_score: float = 0.0, map_size: str = "model", precision: str | None = None,
-                 cross_class_iou: float = 1.0) -> None:
+                 cross_class_iou: float = 1.0, depth_gate_margin: float | None = None) -> None:
         from .inference import SegmenterScoreSource
 
         self.checkpoint = Path(checkpoint)
@@ -44,7 +47,8 @@ class SegmenterPaintSource:
             raise DataError(self.checkpoint, "--seg", "checkpoint not found")
         self.seg = SegmenterScoreSource.from_checkpoint(self.checkpoint, input_scale=input_scale, device=device,
                                                         batch_size=6, min_score=min_score, map_size=map_size,
-                                                        precision=precision, cross_class_iou=cross_class_iou)
+                                                        precision=precision, cross_class_iou=cross_class_iou,
+                                                        depth_gate_margin=depth_gate_margin)
         self.precision = None if precision is None else str(self.seg.model.compute_dtype).removeprefix("torch.")
         self._sha = file_sha256(self.checkpoint)
 
@@ -56,6 +60,8 @@ class SegmenterPaintSource:
             out["min_score"] = self.seg.min_score
         if self.seg.cross_class_iou < 1:  # likewise
             out["cross_class_iou"] = self.seg.cross_class_iou
+        if self.seg.depth_gate_margin is not None:  # likewise
+            out["depth_gate_margin"] = self.seg.depth_gate_margin
         if self.precision is not None:  # the dtype resolved on this machine ("auto" names what it ran)
             out["precision"] = self.precision
         return out
@@ -70,3 +76,25 @@ class SegmenterPaintSource:
         """{camera name: (NUM_SCORE_CHANNELS, H, W) float32} for every camera of the sample, one forward."""
         names = list(sample.cameras)
         return dict(zip(names, self.seg.score_maps([sample.cameras[n].image for n in names])))
+
+    def score_maps_and_depth_windows(self, sample: Sample) -> tuple[Mapping[str, np.ndarray],
+                                                                    Mapping[str, np.ndarray] | None]:
+        """``score_maps`` and, with a depth gate, {camera name: (2, h, w) depth window} (else None), one
+        forward."""
+        names = list(sample.cameras)
+        images = [sample.cameras[n].image for n in names]
+        if self.seg.depth_gate_margin is None:
+            return dict(zip(names, self.seg.score_maps(images))), None
+        maps, windows = self.seg.score_maps_and_windows(images, [keyframe_points_in_view(sample, n) for n in names])
+        return dict(zip(names, maps)), dict(zip(names, windows))
+
+
+def keyframe_points_in_view(sample: Sample, camera: str) -> tuple[np.ndarray, np.ndarray]:
+    """(uv [P, 2], camera depth [P]) of the sample's keyframe-sweep points (time lag 0) that ``camera`` sees
+    beyond 1 m (painting's near plane)."""
+    from scenes.geometry import project_points
+
+    cam = sample.cameras[camera]
+    key = sample.points[sample.points[:, 4] == 0]
+    uv, depth, valid = project_points(key, sample.lidar2img(camera), cam.width, cam.height, min_depth=1.0)
+    return uv[valid], depth[valid]

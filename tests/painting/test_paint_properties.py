@@ -61,7 +61,19 @@ def scenes_(draw):
     one_hot = draw(st.booleans())
     dtype = draw(st.sampled_from([np.float16, np.float32]))
     views = [_camera(rng, f"CAM_{k}", one_hot, dtype) for k in range(nv)]
+    if draw(st.booleans()):
+        views = [_with_window(rng, v) for v in views]
     return views, _cloud(rng, views, draw(st.integers(0, 300)))
+
+
+def _with_window(rng, view: CameraView) -> CameraView:
+    """The view with a random depth window: a random [near, far] per map pixel, a third of them open."""
+    h, w = view.scores.shape[1:]
+    near = rng.uniform(0, 20, (h, w))
+    far = near + rng.uniform(0, 30, (h, w))
+    open_ = rng.random((h, w)) < 1 / 3
+    window = np.stack([np.where(open_, 0.0, near), np.where(open_, np.inf, far)])
+    return CameraView(view.name, view.lidar2img, view.width, view.height, view.scores, window)
 
 
 def _project64(points, view):
@@ -91,6 +103,18 @@ def test_seen_points_sum_to_one_unseen_are_zero_raw_channels_kept(scene, policy,
         assert (uv > -0.5 - 1e-3).all() and (uv[:, 0] < view.width - 0.5 + 1e-3).all() \
             and (uv[:, 1] < view.height - 0.5 + 1e-3).all()
     assert not (res.seen_by & res.occluded_by).any()
+    assert not (res.seen_by & res.gated_by).any()
+    for v, view in enumerate(views):   # a camera refuses by its window only points outside it
+        bit = (res.gated_by >> v) & 1 == 1
+        assert view.depth_window is not None or not bit.any()
+        if bit.any():
+            uv, depth = _project64(pts[bit], view)
+            sx, sy = view.map_scale
+            mc = np.minimum(np.floor((uv[:, 0] + 0.5) * sx).astype(int), view.scores.shape[2] - 1)
+            mr = np.minimum(np.floor((uv[:, 1] + 0.5) * sy).astype(int), view.scores.shape[1] - 1)
+            near, far = view.depth_window[0, mr, mc], view.depth_window[1, mr, mc]
+            # float32 depths in the kernel: allow a hair at the window's ends
+            assert ((depth < near + 1e-3 * (1 + near)) | (depth > far - 1e-3 * (1 + far))).all()
 
 
 @SETTINGS
@@ -237,3 +261,28 @@ def test_policies_on_a_hand_made_overlap(policy):
                 "mean": (a[:, 0, 0] + b[:, 0, 0]) / 2,
                 "elementwise_max": np.maximum(a[:, 0, 0], b[:, 0, 0]) / np.maximum(a[:, 0, 0], b[:, 0, 0]).sum()}[policy]
         np.testing.assert_allclose(out, want, atol=1e-6)
+
+
+@SETTINGS
+@given(scenes_(), st.sampled_from(POLICIES))
+def test_an_open_depth_window_changes_nothing(scene, policy):
+    views, pts = scene
+    open_views = [CameraView(v.name, v.lidar2img, v.width, v.height, v.scores,
+                             np.stack([np.zeros(v.scores.shape[1:]), np.full(v.scores.shape[1:], np.inf)]))
+                  for v in views]
+    plain = [CameraView(v.name, v.lidar2img, v.width, v.height, v.scores) for v in views]
+    a, b = paint_detailed(pts, plain, policy), paint_detailed(pts, open_views, policy)
+    assert np.array_equal(a.painted.view(np.uint32), b.painted.view(np.uint32))
+    assert np.array_equal(a.seen_by, b.seen_by) and not b.gated_by.any()
+
+
+@pytest.mark.parametrize("window, match", [
+    (np.zeros((2, 3, 4)), r"\(2, 4, 5\)"),
+    (np.full((2, 4, 5), np.nan), "no NaN"),
+    (np.stack([np.full((4, 5), 5.0), np.full((4, 5), 1.0)]), "near <= far"),
+    (np.stack([np.full((4, 5), -1.0), np.full((4, 5), 1.0)]), "0 <= near"),
+])
+def test_a_bad_depth_window_is_refused_by_name(window, match):
+    with pytest.raises(DataError, match=match) as err:
+        CameraView("CAM_X", np.eye(4), 5, 4, np.full((11, 4, 5), 1 / 11, np.float32), window)
+    assert "CAM_X.depth_window" in str(err.value)

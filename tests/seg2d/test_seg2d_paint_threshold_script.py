@@ -36,7 +36,9 @@ def test_counts_per_threshold_obey_the_score_rule(seg2d_tiny_world, tmp_path, ca
         assert rows[0]["bg_fg"] > 0 and rows[0]["fg_right"] > 0          # the confident masks paint
         assert rows[2]["bg_fg"] == 0 and rows[2]["fg_right"] == 0         # no score reaches 1.1: all background
         assert rows[2]["bg_bleed"] == 0.0 and rows[2]["balanced"] == 50.0
-        assert rows[2]["fg_own_score"] == 0.0 and abs(rows[2]["bg_score"] - 100.0) < 1e-6  # background only
+        # background only; with the filter on, the occluded points are in view but painted nothing (score 0)
+        assert rows[2]["fg_own_score"] == 0.0
+        assert abs(rows[2]["bg_score"] - 100.0) < 1e-6 if occ == "occlusion off" else 50 < rows[2]["bg_score"] < 100
         r = rows[0]
         assert abs(r["bg_bleed"] - 100 * r["bg_fg"] / r["bg_seen"]) < 1e-9
         assert abs(r["balanced"] - (r["fg_recall"] + 100 - r["bg_bleed"]) / 2) < 1e-9
@@ -55,3 +57,23 @@ def test_counts_per_threshold_obey_the_score_rule(seg2d_tiny_world, tmp_path, ca
     # painting nothing (balance 50%) beats painting everything foreground (bleed 100%)
     assert doc["best_balance"]["occlusion off"]["min_score"] == 1.1
     assert doc["best_balance"]["occlusion on"]["min_score"] == 1.1
+
+
+def test_the_depth_gate_refuses_points_without_changing_what_is_in_view(seg2d_tiny_world, tmp_path):
+    from seg2d.checkpoint import save_segmenter
+
+    save_segmenter(tmp_path / "seg.pt", tiny_model("lwsis", ACCEPTING), tiny_config("lwsis", ACCEPTING), {})
+    rc = load_script("seg2d_paint_threshold").main([
+        "--ckpt", str(tmp_path / "seg.pt"), "--data", str(seg2d_tiny_world), "--version", VERSION,
+        "--split", VAL_SPLIT, "--thresholds", "0.0", "--depth-gate-margins", "off", "0", "1000",
+        "--out", str(tmp_path / "out"), "--threads", "1"])
+    assert rc == 0
+    rows = json.loads((tmp_path / "out" / "paint_threshold.json").read_text())["rows"]
+    for occ in ("occlusion off", "occlusion on"):
+        by = {r["depth_gate"]: r for r in rows if r["occlusion"] == occ}
+        assert set(by) == {None, 0.0, 1000.0}
+        # the denominators are the points in view, gated or not
+        assert len({(r["bg_seen"], r["fg_seen"]) for r in by.values()}) == 1
+        # a gate only refuses points: never more painted foreground, and at 0 m it refuses some here
+        assert by[0.0]["bg_fg"] < by[None]["bg_fg"] and by[0.0]["fg_right"] <= by[None]["fg_right"]
+        assert by[0.0]["bg_fg"] <= by[1000.0]["bg_fg"] <= by[None]["bg_fg"]
