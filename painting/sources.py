@@ -40,6 +40,8 @@ class ScoreSource(Protocol):
     ``score_maps(sample)`` -> {camera name: (11, h, w) float16/float32 array}, one per camera of the sample.
     ``describe()`` -> a JSON-able dict identifying the source and its inputs (recorded in the manifest and
     hashed into the configuration: change it whenever the maps would change).
+    Optional: ``score_maps_and_depth_windows(sample)`` -> (the maps, {camera: (2, h, w) depth window} or None),
+    which the dataset job calls instead of ``score_maps`` where a source has it (``painting.views.CameraView``).
     """
 
     def score_maps(self, sample: Sample) -> Mapping[str, np.ndarray]: ...

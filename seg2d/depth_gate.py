@@ -5,7 +5,8 @@ LiDAR points that land there are painted the object's class (docs/RESULTS.md, "W
 The keyframe LiDAR also says where the object is:
 
 - An instance's depth is the median camera depth of the keyframe points inside its own mask (probability >
-  ``mask_threshold``), when at least ``min_points`` land there; with fewer it has no window.
+  ``mask_threshold``; the lower middle value for an even count), when at least ``min_points`` land there;
+  with fewer it has no window.
 - A point is consistent with an instance when its depth lies within ``allowance`` of that median: half the
   class's mean box diagonal in the ground plane (``scenes.classes.MEAN_SIZE_WLH``: the farthest a side of the
   box can be from its centre, seen from any direction), plus ``margin`` metres.

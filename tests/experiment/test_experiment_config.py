@@ -31,6 +31,7 @@ def test_presets_load(path):
     ("det3d.processes=0", "det3d.processes"),
     ("paint.seg_precision=fp16", "paint.seg_precision"),
     ("paint.seg_cross_class_iou=0", "paint.seg_cross_class_iou"),
+    ("paint.seg_depth_gate=-1", "paint.seg_depth_gate"),
 ])
 def test_bad_recipes_name_the_key(override, key):
     with pytest.raises(ConfigError) as e:
@@ -91,10 +92,12 @@ def test_eval_train_adds_the_training_split_evaluation_to_the_detector_runs_only
 
 
 @pytest.mark.parametrize("override,flag,value", [("paint.seg_precision=bf16", "--seg-precision", "bf16"),
-                                                 ("paint.seg_cross_class_iou=0.5", "--seg-cross-class-iou", "0.5")])
+                                                 ("paint.seg_cross_class_iou=0.5", "--seg-cross-class-iou", "0.5"),
+                                                 ("paint.seg_depth_gate=4.0", "--seg-depth-gate", "4.0")])
 def test_segmenter_paint_options_reach_the_painting_command_and_the_segmenter_stores_keys_only(
         tmp_path, monkeypatch, override, flag, value):
-    """paint.seg_precision, paint.seg_cross_class_iou: unset, the paint stages' keys are those of earlier runs;
+    """paint.seg_precision, paint.seg_cross_class_iou, paint.seg_depth_gate: unset, the paint stages' keys are
+    those of earlier runs;
     set, they change the segmenter-painted stores' keys and what follows them (their detectors), and reach
     paint_dataset.py."""
     import experiment.recipe as recipe_mod
