@@ -354,8 +354,8 @@ def _combine_chunk(i0, m, nv, policy, rows, rsum, cnt, sbits, obits, gbits, acc,
 
 @nb.njit(parallel=True, cache=True, error_model="numpy")
 def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr, map_len, map_half, min_depth,
-                 policy, use_occ, zbuf, zoff, zgw, ccol, crow, coff, roff, rel_tol, abs_tol, win_addr, nthreads, out, seen,
-                 occluded, gated, bad):
+                 policy, use_occ, zbuf, zoff, zgw, ccol, crow, coff, roff, rel_tol, abs_tol, win_addr, nthreads, out,
+                 seen, occluded, gated, bad):
     """Paint ``points`` [N, RAW] into ``out`` [N, RAW + NS] (see ``painting.paint.paint``).
 
     mats [V, 12] the top three rows of each lidar2img; planes [V, 5, 4] float64 frustum half-spaces (chunks
@@ -366,9 +366,10 @@ def paint_kernel(points, mats, planes, bounds, mscale, mshape, mstride, map_addr
     (flat, camera v at zoff[v], width zgw[v]; pixel -> cell tables as in ``zbuffer_kernel``); win_addr [V]
     the address of camera v's C-contiguous float32 [2, h, w] depth window (near, far per map pixel), 0 for
     none. seen / occluded / gated [N] get bit v set when camera v paints / is refused by the occlusion
-    filter / by its depth window (a depth outside [near, far], NaN included); bad[v] is set when camera v's map holds a pixel
-    that is negative, not finite or sums to <= 0 (that pixel is skipped). This parallel shell only hands out
-    chunks: the work is in two plain functions, which keeps numba's (slow) parallel compilation small.
+    filter / by its depth window (a depth outside [near, far], NaN included); bad[v] is set when camera v's
+    map holds a pixel that is negative, not finite or sums to <= 0 (that pixel is skipped). This parallel shell
+    only hands out chunks: the work is in two plain functions, which keeps numba's (slow) parallel compilation
+    small.
     """
     n = points.shape[0]
     nv = max(mats.shape[0], 1)

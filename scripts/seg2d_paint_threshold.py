@@ -10,9 +10,11 @@ The checkpoint must not have trained on the split (the learning-curve models tra
 the segmenter's score maps, keeping only instances scoring >= t, for every t, and for every cross-class
 IoU u (1: off) only the higher-scoring of two detections of different classes whose boxes overlap by more
 than u; for every depth-gate margin g (off, or seg2d.depth_gate's windows at g metres from the keyframe
-LiDAR: a gated point is not painted by that camera); with the occlusion filter off and on. Against the ground-truth 3D boxes (the weak labels training
-sees; no masks): ``bg_bleed`` (points in view outside every box painted a class), ``fg_recall`` (object
-points in view painted their box's class; in view = painted or refused by some camera, see ``_counts``) and their balance ``(fg_recall + 1 - bg_bleed) / 2``, which picks (t, u).
+LiDAR: a gated point is not painted by that camera); with the occlusion filter off and on. Against the
+ground-truth 3D boxes (the weak labels training sees; no masks): ``bg_bleed`` (points in view outside every
+box painted a class), ``fg_recall`` (object points in view painted their box's class; in view = painted or
+refused by some camera, see ``_counts``) and their balance ``(fg_recall + 1 - bg_bleed) / 2``, which picks
+(t, u, g).
 Reported beside them: ``fg_other`` (seen object points painted another object class: the confusion
 cross-class suppression targets), and the soft scores the detector reads, ``fg_own_score`` (mean score of
 the box's class on seen object points), ``bg_score`` (mean background score on seen background points) and
@@ -111,7 +113,8 @@ def main(argv=None) -> int:
         seen = [keyframe_points_in_view(sample, n) for n in names] if any(g is not None for g in gates) else None
         for t, u, g in grid:
             kept = [_filtered(r, t, u) for r in raws]
-            maps = {n: combine_scores(r, src.num_classes, im.shape[:2]).numpy() for n, r, im in zip(names, kept, images)}
+            maps = {n: combine_scores(r, src.num_classes, im.shape[:2]).numpy()
+                    for n, r, im in zip(names, kept, images)}
             windows = None if g is None else {n: depth_windows(r, *pts, im.shape[:2], im.shape[:2], g)
                                               for n, r, im, pts in zip(names, kept, images, seen)}
             views = views_from_sample(sample, maps, depth_windows=windows)
@@ -153,9 +156,10 @@ def _filtered(raw, t: float, u: float):
 
 
 def _plot(rows: list[dict], split: str, png: Path) -> None:
-    """One panel per rate, against min_score (or, when several were swept, the depth-gate margin, drawn at -1
-    when off, else the cross-class IoU, 1 = off): a colour per min_score (or cross-class IoU), occlusion off
-    solid and on dashed. Rows of other knob values than the first are left out of the plot (not the table)."""
+    """One panel per rate, against min_score (or, when several were swept, the depth-gate margin, with the gate
+    off drawn as a horizontal line, else the cross-class IoU, 1 = off): a colour per min_score (or cross-class
+    IoU), occlusion off solid and on dashed. Rows of other knob values than the first are left out of the plot
+    (not the table)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -175,10 +179,15 @@ def _plot(rows: list[dict], split: str, png: Path) -> None:
         for g, colour in zip(groups, plt.cm.viridis(np.linspace(0, 0.85, len(groups)))):
             for occ, style in (("occlusion off", "-"), ("occlusion on", "--")):
                 rs = sorted((r for r in rows if r["occlusion"] == occ and r[group_key] == g), key=lambda r: r[x_key])
+                if by_gate:   # the gate off is no margin: a reference line, not a point on the curve
+                    off = [r for r in rs if r[x_key] < 0]
+                    rs = [r for r in rs if r[x_key] >= 0]
+                    for r in off:
+                        ax.axhline(r[key], color=colour, linestyle=style, linewidth=0.8, alpha=0.6)
                 ax.plot([r[x_key] for r in rs], [r[key] for r in rs], style, color=colour, marker=".",
                         label=f"{group_key} {g:g}, {occ}")
         ax.set_title(f"{key} %", fontsize=9)
-        ax.set_xlabel(x_key + (" (1: off)" if by_iou else " m (-1: off)" if by_gate else ""), fontsize=8)
+        ax.set_xlabel(x_key + (" (1: off)" if by_iou else " margin m (thin line: off)" if by_gate else ""), fontsize=8)
     axes[0].legend(fontsize=6)
     fig.suptitle(f"{split}: keyframe points vs GT 3D boxes", fontsize=9)
     fig.tight_layout()
