@@ -133,3 +133,27 @@ def test_the_paint_source_gates_with_the_sample_s_lidar(seg2d_tiny_world, tmp_pa
     assert np.array_equal(paint_sample(sample, plain, cfg_p), base.painted)
     with pytest.raises(ValueError, match="depth_gate_margin"):
         SegmenterPaintSource(ckpt, depth_gate_margin=-1.0)
+
+
+def test_nan_and_missing_points_leave_the_windows_open(seg2d_tiny_world):
+    """A camera without keyframe points in view (an empty cloud, or NaN points, which never project) gets
+    open windows: the gate has no evidence, so it refuses nothing."""
+    import dataclasses
+
+    from scenes import NuScenesReader
+    from scenes.synthetic import VAL_SPLIT, VERSION
+    from seg2d.paint_source import keyframe_points_in_view
+
+    sample = NuScenesReader(seg2d_tiny_world, VERSION, VAL_SPLIT, nsweeps=1)[0]
+    name = next(iter(sample.cameras))
+    uv, d = keyframe_points_in_view(sample, name)
+    assert len(d) > 0 and uv.shape == (len(d), 2) and (d > 1.0).all()
+    nan = dataclasses.replace(sample, points=np.full_like(sample.points[:50], np.nan))
+    nan.points[:, 4] = 0.0
+    for s in (nan, dataclasses.replace(sample, points=sample.points[:0])):
+        uv, d = keyframe_points_in_view(s, name)
+        assert uv.shape == (0, 2) and d.shape == (0,)
+    probs = np.zeros((1, 4, 4), np.float32)
+    probs[0] = 0.9
+    win = depth_windows(_raw(probs, [0.9], [CAR]), np.zeros((0, 2)), np.zeros(0), (16, 16), (16, 16), margin=1.0)
+    assert (win[0] == 0).all() and np.isinf(win[1]).all()
