@@ -34,25 +34,42 @@ def test_no_path_outside_the_repository():
     assert not hits, "paths outside the repository:\n" + "\n".join(hits)
 
 
-def _resolves(name: str, source: Path) -> bool:
-    """A cited document exists: as written from the repo root or the citing file's folder, or (a bare name)
-    in docs/ or at the root."""
+def _candidates(name: str, source: Path) -> list[Path]:
+    """Where a cited document may be: as written from the repo root or the citing file's folder, or (a bare
+    name) in docs/ or at the root."""
     rel = name + ".md"
-    candidates = [REPO / rel, source.parent / rel]
+    out = [REPO / rel, source.parent / rel]
     if "/" not in name:
-        candidates += [REPO / "docs" / rel]
-    return any(c.is_file() for c in candidates)
+        out += [REPO / "docs" / rel]
+    return out
+
+
+def _git_ignored(paths: list[Path]) -> set[Path]:
+    """The paths git ignores (a run folder's files): a fresh clone does not have them. Empty outside a git
+    checkout."""
+    if not (REPO / ".git").exists() or not paths:
+        return set()
+    import subprocess
+
+    rels = sorted({str(p.resolve().relative_to(REPO)) for p in paths if p.resolve().is_relative_to(REPO)})
+    res = subprocess.run(["git", "check-ignore", "--stdin"], cwd=REPO, input="\n".join(rels), text=True,
+                         capture_output=True)
+    return {(REPO / line).resolve() for line in res.stdout.splitlines() if line}
 
 
 def test_every_cited_document_exists():
-    missing = []
+    """Every cited document exists in a fresh clone: a file that exists here only because git ignores it (a run
+    folder's) does not count, so citing one fails here as it does in CI (it did once: a rule file under runs/)."""
+    cited = []
     for p in _scanned():
         if p == Path(__file__).resolve():
             continue
         for n, line in enumerate(p.read_text(errors="replace").splitlines(), 1):
             for m in CITED_DOC.finditer(line):
-                if not _resolves(m.group(1).removesuffix(".md"), p):
-                    missing.append(f"{p.relative_to(REPO)}:{n}: {m.group(1)}")
+                found = [c for c in _candidates(m.group(1).removesuffix(".md"), p) if c.is_file()]
+                cited.append((f"{p.relative_to(REPO)}:{n}: {m.group(1)}", found))
+    ignored = _git_ignored([c for _, found in cited for c in found])
+    missing = [where for where, found in cited if not any(c.resolve() not in ignored for c in found)]
     assert not missing, "citations of documents the repository does not have:\n" + "\n".join(missing)
 
 
