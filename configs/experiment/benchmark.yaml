@@ -26,6 +26,9 @@ paint:
   # No cross-class suppression (1.0: off). On held-out scenes 10-11 it cost the detector 1.4 mAP at IoU 0.4
   # (docs/BENCHMARKS.md, "Cross-class suppression before painting").
   seg_cross_class_iou: 1.0
+  # No depth gate (seg_depth_gate unset). At 4 m, the held-out balance's choice, it lowered the held-out bleed
+  # from 5.5% to 3.5% but gained the detector only 0.8 mAP there, below the 2.0 adoption bar
+  # (docs/BENCHMARKS.md, "The depth gate").
 det3d:
   raw: configs/det3d/synthetic_raw.yaml
   painted: configs/det3d/synthetic_painted.yaml
