@@ -44,7 +44,7 @@ class PaintResult:
     seen_by: np.ndarray
     occluded_by: np.ndarray
     cameras: tuple[str, ...]
-    gated_by: np.ndarray | None = None
+    gated_by: np.ndarray
 
 
 def _flat_map(scores: np.ndarray) -> tuple[np.ndarray, tuple[int, int, int]]:
