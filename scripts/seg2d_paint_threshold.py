@@ -73,12 +73,12 @@ def main(argv=None) -> int:
     ap.add_argument("--thresholds", type=float, nargs="+", default=[0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
     ap.add_argument("--cross-class-ious", type=float, nargs="+", default=[1.0],
                     help="cross-class suppression IoUs to try (1: off, the default alone)")
-    ap.add_argument("--depth-gate-margins", nargs="+", default=["off"],
+    ap.add_argument("--depth-gate-margins", nargs="+", default=[None], type=_margin, metavar="M",
                     help="depth-gate margins in metres to try ('off': no gate, the default alone)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
-    gates = [None if g == "off" else float(g) for g in args.depth_gate_margins]
+    gates = args.depth_gate_margins
 
     import torch
     from tqdm import tqdm
@@ -143,6 +143,19 @@ def main(argv=None) -> int:
         "rows": rows, "commit": git_commit().label}, indent=1)
     _plot(rows, label, out / "paint_threshold.png")
     return 0
+
+
+def _margin(text: str) -> float | None:
+    """A --depth-gate-margins value: 'off' (None) or metres >= 0."""
+    if text == "off":
+        return None
+    try:
+        value = float(text)
+    except ValueError:
+        value = float("nan")
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"expected 'off' or metres >= 0, got {text!r}")
+    return value
 
 
 def _filtered(raw, t: float, u: float):

@@ -77,3 +77,12 @@ def test_the_depth_gate_refuses_points_without_changing_what_is_in_view(seg2d_ti
         # a gate only refuses points: never more painted foreground, and at 0 m it refuses some here
         assert by[0.0]["bg_fg"] < by[None]["bg_fg"] and by[0.0]["fg_right"] <= by[None]["fg_right"]
         assert by[0.0]["bg_fg"] <= by[1000.0]["bg_fg"] <= by[None]["bg_fg"]
+
+
+def test_a_bad_depth_gate_margin_is_refused_by_name(capsys):
+    import pytest
+
+    with pytest.raises(SystemExit) as e:
+        load_script("seg2d_paint_threshold").main(["--ckpt", "x.pt", "--data", "d", "--split", "s", "--out", "o",
+                                                   "--depth-gate-margins", "off", "-1"])
+    assert e.value.code == 2 and "--depth-gate-margins" in capsys.readouterr().err
