@@ -120,6 +120,8 @@ def main(argv=None) -> int:
                 raise DataError(data, "--version", "required for a nuScenes-schema dataroot")
             spec = DatasetSpec(str(data), args.version, args.split, args.nsweeps, args.min_distance)
         cfg = load_paint_config(args.config, args.set)
+        if args.seg_depth_gate is not None and not args.seg_depth_gate >= 0:
+            raise DataError(None, "--seg-depth-gate", f"expected metres >= 0, got {args.seg_depth_gate}")
         if args.seg:
             from seg2d.paint_source import SegmenterPaintSource
 

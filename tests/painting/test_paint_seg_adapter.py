@@ -46,6 +46,13 @@ def test_seg_checkpoint_paints_a_store(tiny_world_root, tmp_path, capsys):
     np.testing.assert_allclose(pts[seen, 5:].sum(axis=1), 1.0, atol=1e-6)
 
 
+def test_seg_negative_depth_gate_is_a_clear_error(tiny_world_root, tmp_path, capsys):
+    rc = load_script("paint_dataset").main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT,
+                         "--seg", str(tmp_path / "any.pt"), "--seg-depth-gate", "-2", "--out", str(tmp_path / "s"),
+                         "--quiet"])
+    assert rc == 2 and "--seg-depth-gate" in capsys.readouterr().err and not (tmp_path / "s").exists()
+
+
 def test_seg_missing_checkpoint_is_a_clear_error(tiny_world_root, tmp_path, capsys):
     pytest.importorskip("torch")
     rc = load_script("paint_dataset").main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT,
