@@ -21,6 +21,7 @@ from typing import Any, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
+from scenes.classes import depth_allowance
 from scenes.layout import NUM_SCORE_CHANNELS, SCORE_CHANNELS
 from scenes.errors import DataError
 from scenes.fileio import atomic_write_bytes, atomic_write_json, file_sha256, read_json
@@ -89,11 +90,17 @@ class OracleSource:
 
     Each mask pixel is one-hot for its class, every other pixel background 1; ``stride`` > 1 gives the
     fraction of each class per stride x stride block (as a stride-s segmenter output would be sized).
+    ``depth_gate_margin`` (stride 1 only): also give each camera the depth windows of
+    :func:`mask_depth_windows`, the GT masks under the segmenter's depth gate (``seg2d.depth_gate``).
     """
 
-    def __init__(self, dataroot: str | Path, version: str, stride: int = 1):
+    def __init__(self, dataroot: str | Path, version: str, stride: int = 1, depth_gate_margin: float | None = None):
         if stride < 1:
             raise DataError(None, "stride", f"must be >= 1, got {stride}")
+        if depth_gate_margin is not None and not (depth_gate_margin >= 0 and stride == 1):
+            raise DataError(None, "depth_gate_margin", f"needs metres >= 0 and stride 1, got {depth_gate_margin} "
+                                                       f"at stride {stride}")
+        self.depth_gate_margin = depth_gate_margin
         version_dir(dataroot, version)
         self.path = masks_path(dataroot, version)
         if not self.path.is_file():
@@ -105,20 +112,65 @@ class OracleSource:
     def describe(self) -> dict[str, Any]:
         if self._sha is None:
             self._sha = file_sha256(self.path)
-        return {"kind": "oracle", "masks_sha256": self._sha, "stride": self.stride}
+        out = {"kind": "oracle", "masks_sha256": self._sha, "stride": self.stride}
+        if self.depth_gate_margin is not None:  # only then, so stores painted before the option keep their hash
+            out["depth_gate_margin"] = self.depth_gate_margin
+        return out
+
+    def _label_maps(self, sample: Sample, name: str) -> tuple[np.ndarray, np.ndarray]:
+        cam = sample.cameras[name]
+        if cam.token not in self._masks:
+            raise DataError(self.path, "images.sample_data_token",
+                            f"no masks for {name} ({cam.token}) of sample {sample.token}")
+        cls, inst = self._masks.label_map(cam.token)
+        if cls.shape != (cam.height, cam.width):
+            raise DataError(self.path, f"images[{cam.token}].width/height",
+                            f"mask is {cls.shape[::-1]}, the image is {(cam.width, cam.height)}")
+        return cls, inst
 
     def score_maps(self, sample: Sample) -> dict[str, np.ndarray]:
-        out = {}
-        for name, cam in sample.cameras.items():
-            if cam.token not in self._masks:
-                raise DataError(self.path, "images.sample_data_token",
-                                f"no masks for {name} ({cam.token}) of sample {sample.token}")
-            cls, _ = self._masks.label_map(cam.token)
-            if cls.shape != (cam.height, cam.width):
-                raise DataError(self.path, f"images[{cam.token}].width/height",
-                                f"mask is {cls.shape[::-1]}, the image is {(cam.width, cam.height)}")
-            out[name] = block_average_one_hot(cls, self.stride)
-        return out
+        return {name: block_average_one_hot(self._label_maps(sample, name)[0], self.stride) for name in sample.cameras}
+
+    def score_maps_and_depth_windows(self, sample: Sample) -> tuple[dict[str, np.ndarray],
+                                                                    dict[str, np.ndarray] | None]:
+        """``score_maps`` and, with a depth gate, each camera's :func:`mask_depth_windows` (else None)."""
+        if self.depth_gate_margin is None:
+            return self.score_maps(sample), None
+        maps, windows = {}, {}
+        for name in sample.cameras:
+            cls, inst = self._label_maps(sample, name)
+            labels = np.array([m.label for m in self._masks.for_image(sample.cameras[name].token)], np.int64)
+            maps[name] = block_average_one_hot(cls, 1)
+            windows[name] = mask_depth_windows(inst, labels, *sample.keyframe_points_in_view(name),
+                                               self.depth_gate_margin)
+        return maps, windows
+
+
+def mask_depth_windows(inst: np.ndarray, labels: np.ndarray, uv: np.ndarray, depth: np.ndarray, margin: float,
+                       min_points: int = 3) -> np.ndarray:
+    """(2, H, W) float32 [near, far] depth windows from an instance-index map (H, W; -1 none) whose instance k
+    has class ``labels[k]``, and the keyframe points in view (uv [P, 2], depth [P]): the rule of
+    ``seg2d.depth_gate`` on hard masks. Instance k's window is the (lower) median depth of the points landing in
+    its pixels, +- ``scenes.classes.depth_allowance(margin)`` of its class, where at least ``min_points`` land
+    there; every other pixel is open, (0, inf)."""
+    h, w = inst.shape
+    col = np.clip(np.floor(uv[:, 0] + 0.5).astype(np.int64), 0, w - 1)
+    row = np.clip(np.floor(uv[:, 1] + 0.5).astype(np.int64), 0, h - 1)
+    ids = inst[row, col].astype(np.int64)
+    hit = ids >= 0
+    ids, d = ids[hit], np.asarray(depth, np.float64)[hit]
+    k = len(labels)
+    lo = np.zeros(k + 1, np.float32)          # slot k: pixels of no instance (inst -1 indexes it)
+    hi = np.full(k + 1, np.inf, np.float32)
+    counts = np.bincount(ids, minlength=k)[:k]
+    order = np.lexsort((d, ids))              # by instance, then depth
+    starts = np.cumsum(counts) - counts
+    ok = counts >= min_points
+    med = d[order][(starts + (counts - 1) // 2)[ok]]
+    allow = depth_allowance(margin)[labels[ok]]
+    lo[:k][ok] = np.maximum(med - allow, 0.0)
+    hi[:k][ok] = med + allow
+    return np.ascontiguousarray(np.stack([lo[inst], hi[inst]]), dtype=np.float32)
 
 
 def _encode_npy(array: np.ndarray) -> bytes:

@@ -1,6 +1,8 @@
 """The 10 nuScenes detection classes and the devkit's mapping from the 23 nuScenes categories."""
 from __future__ import annotations
 
+import numpy as np
+
 # The devkit's order (docs/CONVENTIONS.md); label ids 0..9 follow it.
 DETECTION_CLASSES: tuple[str, ...] = (
     "car", "truck", "bus", "trailer", "construction_vehicle",
@@ -25,6 +27,14 @@ MEAN_SIZE_WLH: tuple[tuple[float, float, float], ...] = (
     (0.40, 0.40, 1.06),    # traffic_cone
     (2.49, 0.49, 0.98),    # barrier
 )
+
+
+def depth_allowance(margin: float) -> np.ndarray:
+    """[NUM_CLASSES] metres a point of an object may lie from the object's median depth, seen from any side:
+    half the class's mean ground-plane box diagonal (``MEAN_SIZE_WLH``), plus ``margin`` (the depth gate's
+    rule: ``seg2d.depth_gate``, ``painting.sources.OracleSource``)."""
+    wlh = np.asarray(MEAN_SIZE_WLH, np.float32)
+    return (np.float32(0.5) * np.hypot(wlh[:, 0], wlh[:, 1]) + np.float32(margin)).astype(np.float32)
 
 # nuScenes category -> detection class, exactly the devkit's `category_to_detection_name`. Categories not
 # listed (animals, personal mobility, strollers, wheelchairs, debris, bicycle racks, ...) have no class.

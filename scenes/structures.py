@@ -10,7 +10,7 @@ import numpy as np
 
 from scenes.classes import DETECTION_CLASSES
 from scenes.errors import DataError
-from scenes.geometry import bev_corners, box_corners, intrinsic_to_4x4, invert_rigid, matrix_yaw
+from scenes.geometry import bev_corners, box_corners, intrinsic_to_4x4, invert_rigid, matrix_yaw, project_points
 from scenes.images import read_rgb
 
 
@@ -200,6 +200,14 @@ class Sample:
 
     def lidar2img(self, camera: str) -> np.ndarray:
         return self.cameras[camera].lidar2img(self.lidar2ego, self.ego2global)
+
+    def keyframe_points_in_view(self, camera: str, min_depth: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+        """(uv [P, 2], camera depth [P]) of the keyframe sweep's points (time lag 0) that ``camera`` sees
+        beyond ``min_depth`` (painting's near plane, 1 m); NaN points never project."""
+        cam = self.cameras[camera]
+        key = self.points[self.points[:, 4] == 0]
+        uv, depth, valid = project_points(key, self.lidar2img(camera), cam.width, cam.height, min_depth=min_depth)
+        return uv[valid], depth[valid]
 
     @property
     def lidar2global(self) -> np.ndarray:

@@ -10,7 +10,8 @@ Score sources: --seg a seg2d checkpoint (seg2d.paint_source.SegmenterPaintSource
 instances scoring at least that, --seg-cross-class-iou suppresses overlapping detections across classes,
 --seg-depth-gate M refuses points outside their instance's LiDAR depth +- class extent + M metres,
 seg2d.depth_gate); --oracle the ground-truth
-masks DATAROOT/VERSION/instance_masks.json (the "oracle painting" row only); --scores a score-map directory
+masks DATAROOT/VERSION/instance_masks.json (the "oracle painting" row only; --oracle-depth-gate M applies the
+same depth gate to them); --scores a score-map directory
 (painting.sources: DIR/score_maps.json + DIR/<camera sample_data token>.npy float16 (11, h, w)).
 --data may also be a folder holding one exported keyframe (sample.json, as tests/data/nuscenes_sample);
 then --version/--split are not needed and nsweeps is 1.
@@ -85,6 +86,9 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=str(DEFAULT_CONFIG), help="painting YAML (policy, occlusion)")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a config value")
     ap.add_argument("--oracle-stride", type=int, default=1, help="oracle score-map stride (1: full resolution)")
+    ap.add_argument("--oracle-depth-gate", type=float, default=None, metavar="METRES",
+                    help="the GT masks under the segmenter's depth gate (--seg-depth-gate's rule on each mask; "
+                         "stride 1; painting.sources.mask_depth_windows; default: off)")
     ap.add_argument("--seg-input-scale", type=float, default=None,
                     help="seg2d input resize factor (default: the checkpoint's input.scale)")
     ap.add_argument("--seg-min-score", type=float, default=0.0,
@@ -131,7 +135,8 @@ def main(argv=None) -> int:
         elif args.oracle:
             if spec.version == SAMPLE_JSON:
                 raise DataError(data, "--oracle", "an exported keyframe has no instance masks")
-            factory = functools.partial(OracleSource, spec.dataroot, spec.version, args.oracle_stride)
+            factory = functools.partial(OracleSource, spec.dataroot, spec.version, args.oracle_stride,
+                                        args.oracle_depth_gate)
         else:
             factory = functools.partial(DirectorySource, args.scores)
         job = PaintJob(spec, args.out, cfg, factory, workers=args.workers, shard=parse_shard(args.shard),

@@ -94,7 +94,6 @@ def main(argv=None) -> int:
     from scenes.splits import split_label
     from seg2d.depth_gate import depth_windows
     from seg2d.inference import SegmenterScoreSource, combine_scores, predict
-    from seg2d.paint_source import keyframe_points_in_view
 
     torch.set_num_threads(args.threads)
     set_threads(args.threads)     # the paint kernels' threads, as many as torch's
@@ -110,7 +109,7 @@ def main(argv=None) -> int:
         images = [sample.cameras[n].image for n in names]
         raws = predict(src.model, images, src.input_scale)
         gt, _ = gt_channels(sample.points, sample.boxes)
-        seen = [keyframe_points_in_view(sample, n) for n in names] if any(g is not None for g in gates) else None
+        seen = [sample.keyframe_points_in_view(n) for n in names] if any(g is not None for g in gates) else None
         for t, u, g in grid:
             kept = [_filtered(r, t, u) for r in raws]
             maps = {n: combine_scores(r, src.num_classes, im.shape[:2]).numpy()

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from scenes.classes import MEAN_SIZE_WLH
+from scenes.classes import depth_allowance
 
 from .model import RawPrediction
 
@@ -31,9 +31,9 @@ __all__ = ["class_allowance", "depth_windows", "instance_depths", "point_cells"]
 
 
 def class_allowance(margin: float) -> torch.Tensor:
-    """[num classes] metres: half each class's mean ground-plane box diagonal, plus ``margin``."""
-    wlh = torch.tensor(MEAN_SIZE_WLH, dtype=torch.float32)
-    return 0.5 * torch.hypot(wlh[:, 0], wlh[:, 1]) + margin
+    """[num classes] metres: half each class's mean ground-plane box diagonal, plus ``margin``
+    (``scenes.classes.depth_allowance``)."""
+    return torch.from_numpy(depth_allowance(margin))
 
 
 def point_cells(uv: np.ndarray, image_hw: tuple[int, int], raw: RawPrediction) -> torch.Tensor:

@@ -85,16 +85,6 @@ class SegmenterPaintSource:
         images = [sample.cameras[n].image for n in names]
         if self.seg.depth_gate_margin is None:
             return dict(zip(names, self.seg.score_maps(images))), None
-        maps, windows = self.seg.score_maps_and_windows(images, [keyframe_points_in_view(sample, n) for n in names])
+        maps, windows = self.seg.score_maps_and_windows(images, [sample.keyframe_points_in_view(n) for n in names])
         return dict(zip(names, maps)), dict(zip(names, windows))
 
-
-def keyframe_points_in_view(sample: Sample, camera: str) -> tuple[np.ndarray, np.ndarray]:
-    """(uv [P, 2], camera depth [P]) of the sample's keyframe-sweep points (time lag 0) that ``camera`` sees
-    beyond 1 m (painting's near plane)."""
-    from scenes.geometry import project_points
-
-    cam = sample.cameras[camera]
-    key = sample.points[sample.points[:, 4] == 0]
-    uv, depth, valid = project_points(key, sample.lidar2img(camera), cam.width, cam.height, min_depth=1.0)
-    return uv[valid], depth[valid]

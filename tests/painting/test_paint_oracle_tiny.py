@@ -13,6 +13,8 @@ from painting.paint import paint_detailed
 from painting.sources import OracleSource
 from painting.store import PaintedStore
 from painting.views import views_from_sample
+from scenes import NuScenesReader
+from scenes.errors import DataError
 from scenes.synthetic import VAL_SPLIT, VERSION
 
 
@@ -105,3 +107,46 @@ def test_oracle_job_writes_a_complete_store(tiny_world_root, tmp_path):
     assert store.manifest["source"]["kind"] == "oracle" and store.manifest["paint"]["occlusion"]["enabled"]
     sample = spec.open().load(store.tokens[0])
     assert np.array_equal(store.load(store.tokens[0])[:, :5], sample.points)
+
+
+def test_mask_depth_windows_known_answer():
+    from painting.sources import mask_depth_windows
+    from scenes.classes import CLASS_TO_ID, depth_allowance
+
+    inst = np.full((4, 6), -1, np.int32)
+    inst[:, :3] = 0                       # a car on the left
+    inst[:2, 3:] = 1                      # a pedestrian top right, with only two points
+    labels = np.array([CLASS_TO_ID["car"], CLASS_TO_ID["pedestrian"]])
+    uv = np.array([[0, 0], [1, 1], [2, 2], [0.4, 3.4], [4, 0], [5, 1], [5, 3]], float)
+    depth = np.array([10.0, 12.0, 30.0, 11.0, 5.0, 6.0, 50.0])
+    win = mask_depth_windows(inst, labels, uv, depth, margin=1.0)
+    a = depth_allowance(1.0)[CLASS_TO_ID["car"]]
+    assert win.shape == (2, 4, 6) and win.dtype == np.float32
+    np.testing.assert_allclose(win[:, 0, 0], [11.0 - a, 11.0 + a], rtol=1e-6)   # lower median of 10, 11, 12, 30
+    assert (win[:, :, :3] == win[:, :1, :1]).all()
+    assert (win[0, :, 3:] == 0).all() and np.isinf(win[1, :, 3:]).all()          # too few points; no instance
+    empty = mask_depth_windows(np.full((2, 2), -1, np.int32), np.zeros(0, np.int64), uv[:0], depth[:0], 0.0)
+    assert (empty[0] == 0).all() and np.isinf(empty[1]).all()
+
+
+def test_the_oracle_under_the_depth_gate_refuses_points_behind_its_masks(tiny_world_root):
+    """With a margin the oracle gives windows (and names the margin in its identity); painting with them
+    refuses some points it painted without, and paints none it did not."""
+    from painting.config import load_paint_config
+    from painting.job import paint_sample
+    from painting.paint import paint_with_config
+    from painting.sources import OracleSource
+    from painting.views import views_from_sample
+
+    sample = NuScenesReader(tiny_world_root, VERSION, VAL_SPLIT, nsweeps=3)[0]
+    plain, gated = OracleSource(tiny_world_root, VERSION), OracleSource(tiny_world_root, VERSION, depth_gate_margin=0.0)
+    assert "depth_gate_margin" not in plain.describe() and gated.describe()["depth_gate_margin"] == 0.0
+    maps, windows = gated.score_maps_and_depth_windows(sample)
+    assert plain.score_maps_and_depth_windows(sample)[1] is None
+    cfg = load_paint_config()
+    base = paint_with_config(sample.points, views_from_sample(sample, plain.score_maps(sample)), cfg)
+    res = paint_with_config(sample.points, views_from_sample(sample, maps, depth_windows=windows), cfg)
+    assert res.gated_by.any() and not (res.seen_by & ~base.seen_by).any()
+    assert np.array_equal(paint_sample(sample, gated, cfg), res.painted)
+    with pytest.raises(DataError, match="stride 1"):
+        OracleSource(tiny_world_root, VERSION, stride=4, depth_gate_margin=1.0)

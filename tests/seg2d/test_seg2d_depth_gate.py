@@ -142,16 +142,15 @@ def test_nan_and_missing_points_leave_the_windows_open(seg2d_tiny_world):
 
     from scenes import NuScenesReader
     from scenes.synthetic import VAL_SPLIT, VERSION
-    from seg2d.paint_source import keyframe_points_in_view
 
     sample = NuScenesReader(seg2d_tiny_world, VERSION, VAL_SPLIT, nsweeps=1)[0]
     name = next(iter(sample.cameras))
-    uv, d = keyframe_points_in_view(sample, name)
+    uv, d = sample.keyframe_points_in_view(name)
     assert len(d) > 0 and uv.shape == (len(d), 2) and (d > 1.0).all()
     nan = dataclasses.replace(sample, points=np.full_like(sample.points[:50], np.nan))
     nan.points[:, 4] = 0.0
     for s in (nan, dataclasses.replace(sample, points=sample.points[:0])):
-        uv, d = keyframe_points_in_view(s, name)
+        uv, d = s.keyframe_points_in_view(name)
         assert uv.shape == (0, 2) and d.shape == (0,)
     probs = np.zeros((1, 4, 4), np.float32)
     probs[0] = 0.9
