@@ -75,10 +75,14 @@ def main(argv=None) -> int:
                     help="cross-class suppression IoUs to try (1: off, the default alone)")
     ap.add_argument("--depth-gate-margins", nargs="+", default=[None], type=_margin, metavar="M",
                     help="depth-gate margins in metres to try ('off': no gate, the default alone)")
+    ap.add_argument("--depth-gate-quantile", type=float, default=0.5,
+                    help="the order statistic of an instance's keyframe depths the gate centres on (0.5: median)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
     gates = args.depth_gate_margins
+    if not 0.0 <= args.depth_gate_quantile <= 1.0:
+        ap.error(f"--depth-gate-quantile must lie in [0, 1], got {args.depth_gate_quantile}")
 
     import torch
     from tqdm import tqdm
@@ -114,7 +118,8 @@ def main(argv=None) -> int:
             kept = [_filtered(r, t, u) for r in raws]
             maps = {n: combine_scores(r, src.num_classes, im.shape[:2]).numpy()
                     for n, r, im in zip(names, kept, images)}
-            windows = None if g is None else {n: depth_windows(r, *pts, im.shape[:2], im.shape[:2], g)
+            windows = None if g is None else {n: depth_windows(r, *pts, im.shape[:2], im.shape[:2], g,
+                                                               quantile=args.depth_gate_quantile)
                                               for n, r, im, pts in zip(names, kept, images, seen)}
             views = views_from_sample(sample, maps, depth_windows=windows)
             for occ, cfg in configs.items():
@@ -139,6 +144,7 @@ def main(argv=None) -> int:
     atomic_write_json(out / "paint_threshold.json", {
         "checkpoint": str(Path(args.ckpt).resolve()), "split": args.split, "samples": len(reader),
         "criterion": "max (fg_recall + 1 - bg_bleed) / 2 on keyframe points vs GT 3D boxes", "best_balance": best,
+        "depth_gate_quantile": args.depth_gate_quantile,
         "rows": rows, "commit": git_commit().label}, indent=1)
     _plot(rows, label, out / "paint_threshold.png")
     return 0

@@ -6,7 +6,8 @@ The keyframe LiDAR also says where the object is:
 
 - An instance's depth is the median camera depth of the keyframe points inside its own mask (probability >
   ``mask_threshold``; the lower middle value for an even count), when at least ``min_points`` land there;
-  with fewer it has no window.
+  with fewer it has no window. ``quantile`` takes another order statistic instead (a lower one leans on the
+  object's front, for thin objects whose mask holds more of the wall behind them than of themselves).
 - A point is consistent with an instance when its depth lies within ``allowance`` of that median: half the
   class's mean box diagonal in the ground plane (``scenes.classes.MEAN_SIZE_WLH``: the farthest a side of the
   box can be from its centre, seen from any direction), plus ``margin`` metres.
@@ -45,20 +46,25 @@ def point_cells(uv: np.ndarray, image_hw: tuple[int, int], raw: RawPrediction) -
     return torch.from_numpy(row * wm + col)
 
 
-def instance_depths(inside: torch.Tensor, depth: torch.Tensor, min_points: int) -> torch.Tensor:
-    """[N] median of ``depth`` [P] over the points ``inside`` [N, P] each instance's mask; NaN where fewer than
+def instance_depths(inside: torch.Tensor, depth: torch.Tensor, min_points: int, quantile: float = 0.5) -> torch.Tensor:
+    """[N] the ``quantile`` of ``depth`` [P] over the points ``inside`` [N, P] each instance's mask: the sorted
+    value at index floor((n - 1) * quantile) of its n points (0.5: the lower median); NaN where fewer than
     ``min_points`` are inside."""
+    if not 0.0 <= quantile <= 1.0:
+        raise ValueError(f"quantile must be in [0, 1], got {quantile}")
+    n = inside.sum(dim=1)
     if inside.shape[1] == 0:
         return torch.full((inside.shape[0],), float("nan"))
-    masked = torch.where(inside, depth[None, :], torch.tensor(float("nan")))  # [N, P]
-    med = torch.nanmedian(masked, dim=1).values
-    return torch.where(inside.sum(dim=1) >= min_points, med, torch.tensor(float("nan")))
+    ordered = torch.where(inside, depth[None, :], torch.tensor(float("inf"))).sort(dim=1).values   # [N, P]
+    at = torch.floor((n - 1).clamp(min=0).double() * quantile).long()
+    value = ordered.gather(1, at[:, None])[:, 0]
+    return torch.where(n >= min_points, value, torch.tensor(float("nan")))
 
 
 @torch.no_grad()
 def depth_windows(raw: RawPrediction, uv: np.ndarray, depth: np.ndarray, image_hw: tuple[int, int],
                   map_hw: tuple[int, int], margin: float, min_points: int = 3,
-                  mask_threshold: float = 0.5) -> np.ndarray:
+                  mask_threshold: float = 0.5, quantile: float = 0.5) -> np.ndarray:
     """(2, h, w) float32 [near, far] per pixel of a ``map_hw`` score map of one image (module docstring).
 
     uv [P, 2] and depth [P]: the image's keyframe LiDAR points in view (``scenes.geometry.project_points``,
@@ -72,7 +78,7 @@ def depth_windows(raw: RawPrediction, uv: np.ndarray, depth: np.ndarray, image_h
         flat = raw.mask_probs.reshape(n, -1).float()                                 # [N, Hm*Wm]
         cell = point_cells(uv, image_hw, raw)
         d = torch.from_numpy(np.asarray(depth, np.float32))
-        med = instance_depths(flat[:, cell] > mask_threshold, d, min_points)          # [N]
+        med = instance_depths(flat[:, cell] > mask_threshold, d, min_points, quantile)  # [N]
         allow = class_allowance(margin)[raw.detections.classes]                       # [N]
         dom = (raw.detections.scores[:, None].float() * flat).argmax(dim=0)           # [Hm*Wm]
         own = flat.gather(0, dom[None])[0] > mask_threshold

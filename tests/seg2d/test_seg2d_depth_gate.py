@@ -156,3 +156,13 @@ def test_nan_and_missing_points_leave_the_windows_open(seg2d_tiny_world):
     probs[0] = 0.9
     win = depth_windows(_raw(probs, [0.9], [CAR]), np.zeros((0, 2)), np.zeros(0), (16, 16), (16, 16), margin=1.0)
     assert (win[0] == 0).all() and np.isinf(win[1]).all()
+
+
+def test_instance_depth_quantiles_pick_the_order_statistic():
+    inside = torch.tensor([[True, True, True, True, False]])
+    d = torch.tensor([30.0, 10.0, 20.0, 40.0, 1.0])
+    assert [float(instance_depths(inside, d, 1, q)[0]) for q in (0.0, 0.25, 0.5, 1.0)] == [10.0, 10.0, 20.0, 40.0]
+    # 0.5 is torch's (lower) median
+    assert float(instance_depths(inside, d, 1)[0]) == float(torch.nanmedian(d[:4]))
+    with pytest.raises(ValueError, match="quantile"):
+        instance_depths(inside, d, 1, 1.5)
