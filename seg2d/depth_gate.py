@@ -67,8 +67,9 @@ def depth_windows(raw: RawPrediction, uv: np.ndarray, depth: np.ndarray, image_h
                   mask_threshold: float = 0.5, quantile: float = 0.5) -> np.ndarray:
     """(2, h, w) float32 [near, far] per pixel of a ``map_hw`` score map of one image (module docstring).
 
-    uv [P, 2] and depth [P]: the image's keyframe LiDAR points in view (``scenes.geometry.project_points``,
-    its valid rows) in the pixel frame of an ``image_hw`` image.
+    uv [P, 2] and depth [P]: the image's keyframe LiDAR points in view (``Sample.keyframe_points_in_view``)
+    in the pixel frame of an ``image_hw`` image. ``quantile``: see :func:`instance_depths` (painting uses the
+    median).
     """
     hm, wm = raw.mask_probs.shape[-2:]
     cells = torch.full((2, hm * wm), float("inf"))
