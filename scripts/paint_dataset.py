@@ -100,6 +100,9 @@ def main(argv=None) -> int:
                     help="refuse, per camera, a point whose depth lies outside the depth window of the instance "
                          "painting its pixel: that instance's median keyframe-LiDAR depth +- half its class's "
                          "mean box diagonal + METRES (seg2d.depth_gate; default: off)")
+    ap.add_argument("--seg-depth-gate-quantile", type=float, default=0.5, metavar="Q",
+                    help="with --seg-depth-gate, centre each window on this order statistic of the instance's "
+                         "keyframe depths instead of the median (default 0.5)")
     ap.add_argument("--seg-map-size", choices=("model", "image"), default="model",
                     help="seg2d score maps at the model's input resolution (default) or the camera's")
     ap.add_argument("--seg-precision", choices=PRECISIONS, default=None,
@@ -126,12 +129,14 @@ def main(argv=None) -> int:
         cfg = load_paint_config(args.config, args.set)
         if args.seg_depth_gate is not None and not args.seg_depth_gate >= 0:
             raise DataError(None, "--seg-depth-gate", f"expected metres >= 0, got {args.seg_depth_gate}")
+        if not 0 <= args.seg_depth_gate_quantile <= 1:
+            raise DataError(None, "--seg-depth-gate-quantile", f"expected 0..1, got {args.seg_depth_gate_quantile}")
         if args.seg:
             from seg2d.paint_source import SegmenterPaintSource
 
             factory = functools.partial(SegmenterPaintSource, args.seg, args.seg_input_scale, args.device,
                                         args.seg_min_score, args.seg_map_size, args.seg_precision,
-                                        args.seg_cross_class_iou, args.seg_depth_gate)
+                                        args.seg_cross_class_iou, args.seg_depth_gate, args.seg_depth_gate_quantile)
         elif args.oracle:
             if spec.version == SAMPLE_JSON:
                 raise DataError(data, "--oracle", "an exported keyframe has no instance masks")

@@ -242,11 +242,12 @@ class SegmenterScoreSource:
             boxes overlap by more than this (``fcos_postprocess.cross_class_keep``; 1: off).
         depth_gate_margin: with :meth:`score_maps_and_windows`, the margin in metres of each map's depth
             windows (``seg2d.depth_gate``); None: no windows.
+        depth_gate_quantile: the order statistic of an instance's depths its window centres on (0.5: median).
     """
 
     def __init__(self, model: LWSISModel, input_scale: float = 1.0, batch_size: int = 2,
                  min_score: float = 0.0, map_size: str = "image", cross_class_iou: float = 1.0,
-                 depth_gate_margin: float | None = None) -> None:
+                 depth_gate_margin: float | None = None, depth_gate_quantile: float = 0.5) -> None:
         check_input_scale(input_scale, "input_scale")
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -260,7 +261,9 @@ class SegmenterScoreSource:
         self.cross_class_iou = cross_class_iou
         if depth_gate_margin is not None and not depth_gate_margin >= 0:
             raise ValueError(f"depth_gate_margin must be >= 0 metres or None, got {depth_gate_margin}")
-        self.depth_gate_margin = depth_gate_margin
+        if not 0.0 <= depth_gate_quantile <= 1.0:
+            raise ValueError(f"depth_gate_quantile must be in [0, 1], got {depth_gate_quantile}")
+        self.depth_gate_margin, self.depth_gate_quantile = depth_gate_margin, depth_gate_quantile
         self.model = inference_copy(model)
         self.input_scale, self.batch_size, self.min_score = input_scale, batch_size, min_score
         self.num_classes = model.fcos.num_classes
@@ -269,7 +272,7 @@ class SegmenterScoreSource:
     def from_checkpoint(
         cls, path: str | Path, input_scale: float | None = None, batch_size: int = 2, device: str = "cpu",
         min_score: float = 0.0, map_size: str = "image", precision: str | None = None,
-        cross_class_iou: float = 1.0, depth_gate_margin: float | None = None,
+        cross_class_iou: float = 1.0, depth_gate_margin: float | None = None, depth_gate_quantile: float = 0.5,
     ) -> "SegmenterScoreSource":
         """``input_scale=None`` runs the model at the scale it was trained at (``input.scale``): the
         receptive fields and FCOS levels were learned at that object size, so full-resolution input shifts
@@ -286,7 +289,7 @@ class SegmenterScoreSource:
         if dtype is not None:
             model.set_compute(dtype, cfg.compute.channels_last)
         return cls(model, cfg.input.scale if input_scale is None else input_scale, batch_size, min_score,
-                   map_size, cross_class_iou, depth_gate_margin)
+                   map_size, cross_class_iou, depth_gate_margin, depth_gate_quantile)
 
     def _predictions(self, images: Sequence[np.ndarray]) -> Iterator[tuple[RawPrediction, np.ndarray]]:
         """(raw prediction, image) of each image, run ``batch_size`` images at a time."""
@@ -330,5 +333,6 @@ class SegmenterScoreSource:
             hw = self._map_hw(raw, im)
             maps.append(np.asarray(combine_scores(raw, self.num_classes, hw).cpu().numpy(), dtype=np.float32))
             windows.append(None if self.depth_gate_margin is None else
-                           depth_windows(raw, uv, depth, im.shape[:2], hw, self.depth_gate_margin))
+                           depth_windows(raw, uv, depth, im.shape[:2], hw, self.depth_gate_margin,
+                                         quantile=self.depth_gate_quantile))
         return maps, windows

@@ -35,11 +35,13 @@ class SegmenterPaintSource:
         cross_class_iou: below 1, suppress detections across classes at this box IoU (``SegmenterScoreSource``).
         depth_gate_margin: metres; gate each camera's painting by the depth windows of ``seg2d.depth_gate``,
             from the sample's keyframe LiDAR (None: no gate).
+        depth_gate_quantile: the order statistic the windows centre on (0.5: the median).
     """
 
     def __init__(self, checkpoint: str | Path, input_scale: float | None = None, device: str = "cpu",
                  min_score: float = 0.0, map_size: str = "model", precision: str | None = None,
-                 cross_class_iou: float = 1.0, depth_gate_margin: float | None = None) -> None:
+                 cross_class_iou: float = 1.0, depth_gate_margin: float | None = None,
+                 depth_gate_quantile: float = 0.5) -> None:
         from .inference import SegmenterScoreSource
 
         self.checkpoint = Path(checkpoint)
@@ -48,7 +50,8 @@ class SegmenterPaintSource:
         self.seg = SegmenterScoreSource.from_checkpoint(self.checkpoint, input_scale=input_scale, device=device,
                                                         batch_size=6, min_score=min_score, map_size=map_size,
                                                         precision=precision, cross_class_iou=cross_class_iou,
-                                                        depth_gate_margin=depth_gate_margin)
+                                                        depth_gate_margin=depth_gate_margin,
+                                                        depth_gate_quantile=depth_gate_quantile)
         self.precision = None if precision is None else str(self.seg.model.compute_dtype).removeprefix("torch.")
         self._sha = file_sha256(self.checkpoint)
 
@@ -62,6 +65,8 @@ class SegmenterPaintSource:
             out["cross_class_iou"] = self.seg.cross_class_iou
         if self.seg.depth_gate_margin is not None:  # likewise
             out["depth_gate_margin"] = self.seg.depth_gate_margin
+            if self.seg.depth_gate_quantile != 0.5:  # likewise
+                out["depth_gate_quantile"] = self.seg.depth_gate_quantile
         if self.precision is not None:  # the dtype resolved on this machine ("auto" names what it ran)
             out["precision"] = self.precision
         return out

@@ -119,6 +119,11 @@ def test_the_paint_source_gates_with_the_sample_s_lidar(seg2d_tiny_world, tmp_pa
     sample = NuScenesReader(seg2d_tiny_world, VERSION, VAL_SPLIT, nsweeps=3)[0]
     plain, gated = SegmenterPaintSource(ckpt), SegmenterPaintSource(ckpt, depth_gate_margin=0.0)
     assert "depth_gate_margin" not in plain.describe() and gated.describe()["depth_gate_margin"] == 0.0
+    assert "depth_gate_quantile" not in gated.describe()      # the median: stores painted before keep their hash
+    front = SegmenterPaintSource(ckpt, depth_gate_margin=0.0, depth_gate_quantile=0.0)
+    assert front.describe()["depth_gate_quantile"] == 0.0
+    # centred on each instance's nearest point, the windows move towards the camera
+    fw = front.score_maps_and_depth_windows(sample)[1]
     maps, none = plain.score_maps_and_depth_windows(sample)
     assert none is None
     gmaps, windows = gated.score_maps_and_depth_windows(sample)
@@ -131,8 +136,14 @@ def test_the_paint_source_gates_with_the_sample_s_lidar(seg2d_tiny_world, tmp_pa
     assert res.gated_by.any() and not (res.seen_by & ~base.seen_by).any()
     assert np.array_equal(paint_sample(sample, gated, cfg_p), res.painted)
     assert np.array_equal(paint_sample(sample, plain, cfg_p), base.painted)
+    for n in windows:
+        gated_px = np.isfinite(windows[n][1])
+        assert np.array_equal(gated_px, np.isfinite(fw[n][1]))
+        assert (fw[n][1][gated_px] <= windows[n][1][gated_px]).all()
     with pytest.raises(ValueError, match="depth_gate_margin"):
         SegmenterPaintSource(ckpt, depth_gate_margin=-1.0)
+    with pytest.raises(ValueError, match="depth_gate_quantile"):
+        SegmenterPaintSource(ckpt, depth_gate_margin=1.0, depth_gate_quantile=2.0)
 
 
 def test_nan_and_missing_points_leave_the_windows_open(seg2d_tiny_world):
