@@ -312,11 +312,12 @@ class SegmenterScoreSource:
     def _map_hw(self, raw: RawPrediction, image: np.ndarray) -> tuple[int, int]:
         return image.shape[:2] if self.map_size == "image" else raw.image_size
 
+    def _score_map(self, raw: RawPrediction, hw: tuple[int, int]) -> np.ndarray:
+        return np.asarray(combine_scores(raw, self.num_classes, hw).cpu().numpy(), dtype=np.float32)  # no copy
+
     def score_maps(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
         """One (NUM_SCORE_CHANNELS, h, w) float32 map per image, at the resolution ``map_size`` names."""
-        return [np.asarray(combine_scores(raw, self.num_classes, self._map_hw(raw, im)).cpu().numpy(),
-                           dtype=np.float32)  # no copy of float32
-                for raw, im in self._predictions(images)]
+        return [self._score_map(raw, self._map_hw(raw, im)) for raw, im in self._predictions(images)]
 
     def score_maps_and_windows(self, images: Sequence[np.ndarray],
                                points: Sequence[tuple[np.ndarray, np.ndarray]]
@@ -331,7 +332,7 @@ class SegmenterScoreSource:
         maps, windows = [], []
         for (raw, im), (uv, depth) in zip(self._predictions(images), points):
             hw = self._map_hw(raw, im)
-            maps.append(np.asarray(combine_scores(raw, self.num_classes, hw).cpu().numpy(), dtype=np.float32))
+            maps.append(self._score_map(raw, hw))
             windows.append(None if self.depth_gate_margin is None else
                            depth_windows(raw, uv, depth, im.shape[:2], hw, self.depth_gate_margin,
                                          quantile=self.depth_gate_quantile))
