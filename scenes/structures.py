@@ -10,7 +10,8 @@ import numpy as np
 
 from scenes.classes import DETECTION_CLASSES
 from scenes.errors import DataError
-from scenes.geometry import bev_corners, box_corners, intrinsic_to_4x4, invert_rigid, matrix_yaw, project_points
+from scenes.geometry import (bev_corners, box_corners, intrinsic_to_4x4, invert_rigid, matrix_yaw, project_points,
+                             transform_points)
 from scenes.images import read_rgb
 
 
@@ -204,10 +205,19 @@ class Sample:
     def keyframe_points_in_view(self, camera: str, min_depth: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
         """(uv [P, 2], camera depth [P]) of the keyframe sweep's points (time lag 0) that ``camera`` sees
         beyond ``min_depth`` (painting's near plane, 1 m); NaN points never project."""
+        _, uv, depth, valid = self._keyframe_projection(camera, min_depth)
+        return uv[valid], depth[valid]
+
+    def keyframe_heights_in_view(self, camera: str, min_depth: float = 1.0) -> np.ndarray:
+        """[P] ego-frame height (z, metres above the ego frame's ground plane) of the same points as
+        :meth:`keyframe_points_in_view`, in its order."""
+        key, _, _, valid = self._keyframe_projection(camera, min_depth)
+        return transform_points(self.lidar2ego, key[valid, :3].astype(np.float64))[:, 2]
+
+    def _keyframe_projection(self, camera: str, min_depth: float):
         cam = self.cameras[camera]
         key = self.points[self.points[:, 4] == 0]
-        uv, depth, valid = project_points(key, self.lidar2img(camera), cam.width, cam.height, min_depth=min_depth)
-        return uv[valid], depth[valid]
+        return (key, *project_points(key, self.lidar2img(camera), cam.width, cam.height, min_depth=min_depth))
 
     @property
     def lidar2global(self) -> np.ndarray:

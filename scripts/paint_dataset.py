@@ -9,7 +9,8 @@
 Score sources: --seg a seg2d checkpoint (seg2d.paint_source.SegmenterPaintSource, torch; --seg-min-score paints only
 instances scoring at least that, --seg-cross-class-iou suppresses overlapping detections across classes,
 --seg-depth-gate M refuses points outside their instance's LiDAR depth +- class extent + M metres,
-seg2d.depth_gate); --oracle the ground-truth
+seg2d.depth_gate; --seg-ground-height H drops instances whose keyframe points lie below H metres above the ego
+frame's ground, seg2d.ground_filter); --oracle the ground-truth
 masks DATAROOT/VERSION/instance_masks.json (the "oracle painting" row only; --oracle-depth-gate M applies the
 same depth gate to them); --scores a score-map directory
 (painting.sources: DIR/score_maps.json + DIR/<camera sample_data token>.npy float16 (11, h, w)).
@@ -103,6 +104,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seg-depth-gate-quantile", type=float, default=0.5, metavar="Q",
                     help="with --seg-depth-gate, centre each window on this order statistic of the instance's "
                          "keyframe depths instead of the median (default 0.5)")
+    ap.add_argument("--seg-ground-height", type=float, default=None, metavar="METRES",
+                    help="drop the seg2d instances whose keyframe LiDAR points inside their mask lie, but for a "
+                         "tenth, below METRES above the ego frame's ground: a road patch detected as a vehicle "
+                         "(seg2d.ground_filter; default: off)")
     ap.add_argument("--seg-map-size", choices=("model", "image"), default="model",
                     help="seg2d score maps at the model's input resolution (default) or the camera's")
     ap.add_argument("--seg-precision", choices=PRECISIONS, default=None,
@@ -131,12 +136,15 @@ def main(argv=None) -> int:
             raise DataError(None, "--seg-depth-gate", f"expected metres >= 0, got {args.seg_depth_gate}")
         if not 0 <= args.seg_depth_gate_quantile <= 1:
             raise DataError(None, "--seg-depth-gate-quantile", f"expected 0..1, got {args.seg_depth_gate_quantile}")
+        if args.seg_ground_height is not None and not args.seg_ground_height >= 0:
+            raise DataError(None, "--seg-ground-height", f"expected metres >= 0, got {args.seg_ground_height}")
         if args.seg:
             from seg2d.paint_source import SegmenterPaintSource
 
             factory = functools.partial(SegmenterPaintSource, args.seg, args.seg_input_scale, args.device,
                                         args.seg_min_score, args.seg_map_size, args.seg_precision,
-                                        args.seg_cross_class_iou, args.seg_depth_gate, args.seg_depth_gate_quantile)
+                                        args.seg_cross_class_iou, args.seg_depth_gate, args.seg_depth_gate_quantile,
+                                        args.seg_ground_height)
         elif args.oracle:
             if spec.version == SAMPLE_JSON:
                 raise DataError(data, "--oracle", "an exported keyframe has no instance masks")

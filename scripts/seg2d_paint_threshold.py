@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
-r"""Choose painting's detection threshold (``min_score``), cross-class suppression (``cross_class_iou``) and
-depth gate (``--seg-depth-gate``) on held-out TRAINING scenes, from the 3D boxes only.
+r"""Choose painting's detection threshold (``min_score``), cross-class suppression (``cross_class_iou``),
+depth gate (``--seg-depth-gate``) and ground filter (``--seg-ground-height``) on held-out TRAINING scenes,
+from the 3D boxes only.
 
     .venv/bin/python scripts/seg2d_paint_threshold.py --ckpt runs/lc/boxinst_lr0.0003/snapshots/model_003000.pt \
         --data runs/benchmark/world --split configs/splits/benchmark_train_holdout.json --out runs/paint_thresh
@@ -10,11 +11,13 @@ The checkpoint must not have trained on the split (the learning-curve models tra
 the segmenter's score maps, keeping only instances scoring >= t, for every t, and for every cross-class
 IoU u (1: off) only the higher-scoring of two detections of different classes whose boxes overlap by more
 than u; for every depth-gate margin g (off, or seg2d.depth_gate's windows at g metres from the keyframe
-LiDAR: a gated point is not painted by that camera); with the occlusion filter off and on. Against the
+LiDAR: a gated point is not painted by that camera); for every ground height h (off, or seg2d.ground_filter
+drops the instances whose keyframe points lie below h metres, before the gate); with the occlusion filter
+off and on. Against the
 ground-truth 3D boxes (the weak labels training sees; no masks): ``bg_bleed`` (points in view outside every
 box painted a class), ``fg_recall`` (object points in view painted their box's class; in view = painted or
 refused by some camera, see ``_counts``) and their balance ``(fg_recall + 1 - bg_bleed) / 2``, which picks
-(t, u, g).
+(t, u, g, h).
 Reported beside them: ``fg_other`` (seen object points painted another object class: the confusion
 cross-class suppression targets), and the soft scores the detector reads, ``fg_own_score`` (mean score of
 the box's class on seen object points), ``bg_score`` (mean background score on seen background points) and
@@ -77,10 +80,12 @@ def main(argv=None) -> int:
                     help="depth-gate margins in metres to try ('off': no gate, the default alone)")
     ap.add_argument("--depth-gate-quantile", type=float, default=0.5,
                     help="the order statistic of an instance's keyframe depths the gate centres on (0.5: median)")
+    ap.add_argument("--ground-heights", nargs="+", default=[None], type=_margin, metavar="H",
+                    help="ground-filter heights in metres to try ('off': no filter, the default alone)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
-    gates = args.depth_gate_margins
+    gates, grounds = args.depth_gate_margins, args.ground_heights
     if not 0.0 <= args.depth_gate_quantile <= 1.0:
         ap.error(f"--depth-gate-quantile must lie in [0, 1], got {args.depth_gate_quantile}")
 
@@ -97,6 +102,7 @@ def main(argv=None) -> int:
     from scenes.provenance import git_commit
     from scenes.splits import split_label
     from seg2d.depth_gate import depth_windows
+    from seg2d.ground_filter import drop_ground_instances
     from seg2d.inference import SegmenterScoreSource, combine_scores, predict
 
     torch.set_num_threads(args.threads)
@@ -106,16 +112,21 @@ def main(argv=None) -> int:
     reader = NuScenesReader(args.data, args.version, args.split, nsweeps=1)
     configs = {"occlusion off": load_paint_config(None, ["occlusion.enabled=false"]),
                "occlusion on": load_paint_config(None, ["occlusion.enabled=true"])}
-    grid = [(t, u, g) for g in gates for u in args.cross_class_ious for t in args.thresholds]
+    grid = [(t, u, g, h) for h in grounds for g in gates for u in args.cross_class_ious for t in args.thresholds]
     counts = {(occ, *key): np.zeros(len(COUNTS) + len(SUMS)) for occ in configs for key in grid}
     for sample in tqdm(reader, desc=f"{label} keyframes"):
         names = list(sample.cameras)
         images = [sample.cameras[n].image for n in names]
         raws = predict(src.model, images, src.input_scale)
         gt, _ = gt_channels(sample.points, sample.boxes)
-        seen = [sample.keyframe_points_in_view(n) for n in names] if any(g is not None for g in gates) else None
-        for t, u, g in grid:
+        lidar = any(g is not None for g in gates) or any(h is not None for h in grounds)
+        seen = [sample.keyframe_points_in_view(n) for n in names] if lidar else None
+        heights = [sample.keyframe_heights_in_view(n) for n in names] if lidar else None
+        for t, u, g, h in grid:
             kept = [_filtered(r, t, u) for r in raws]
+            if h is not None:
+                kept = [drop_ground_instances(r, pts[0], z, im.shape[:2], h)
+                        for r, pts, z, im in zip(kept, seen, heights, images)]
             maps = {n: combine_scores(r, src.num_classes, im.shape[:2]).numpy()
                     for n, r, im in zip(names, kept, images)}
             windows = None if g is None else {n: depth_windows(r, *pts, im.shape[:2], im.shape[:2], g,
@@ -123,20 +134,21 @@ def main(argv=None) -> int:
                                               for n, r, im, pts in zip(names, kept, images, seen)}
             views = views_from_sample(sample, maps, depth_windows=windows)
             for occ, cfg in configs.items():
-                counts[(occ, t, u, g)] += _counts(paint_with_config(sample.points, views, cfg), gt)
+                counts[(occ, t, u, g, h)] += _counts(paint_with_config(sample.points, views, cfg), gt)
 
-    rows = [{"occlusion": occ, "min_score": t, "cross_class_iou": u, "depth_gate": g, **_rates(c),
+    rows = [{"occlusion": occ, "min_score": t, "cross_class_iou": u, "depth_gate": g, "ground_height": h, **_rates(c),
              **{k: int(v) for k, v in zip(COUNTS, c)}, **{k: float(v) for k, v in zip(SUMS, c[len(COUNTS):])}}
-            for (occ, t, u, g), c in counts.items()]
-    knobs = ("min_score", "cross_class_iou", "depth_gate")
+            for (occ, t, u, g, h), c in counts.items()]
+    knobs = ("min_score", "cross_class_iou", "depth_gate", "ground_height")
     best = {occ: max((r for r in rows if r["occlusion"] == occ), key=lambda r: r["balanced"]) for occ in configs}
     best = {occ: {k: r[k] for k in knobs} for occ, r in best.items()}
-    print("| occlusion | min_score | cross_class_iou | depth gate (m) | bg_bleed % | fg_recall % | balanced % | "
-          "fg_other % | fg_own_score % | bg_score % | soft_balanced % |\n|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| occlusion | min_score | cross_class_iou | depth gate (m) | ground (m) | bg_bleed % | fg_recall % | balanced % | "
+          "fg_other % | fg_own_score % | bg_score % | soft_balanced % |\n|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         mark = " **best balance**" if best[r["occlusion"]] == {k: r[k] for k in knobs} else ""
         gate = "off" if r["depth_gate"] is None else f"{r['depth_gate']:g}"
-        print(f"| {r['occlusion']} | {r['min_score']:.2f}{mark} | {r['cross_class_iou']:.2f} | {gate} | "
+        ground = "off" if r["ground_height"] is None else f"{r['ground_height']:g}"
+        print(f"| {r['occlusion']} | {r['min_score']:.2f}{mark} | {r['cross_class_iou']:.2f} | {gate} | {ground} | "
               f"{r['bg_bleed']:.1f} | {r['fg_recall']:.1f} | {r['balanced']:.1f} | {r['fg_other']:.1f} | "
               f"{r['fg_own_score']:.1f} | {r['bg_score']:.1f} | {r['soft_balanced']:.1f} |")
     out = Path(args.out)
@@ -151,7 +163,7 @@ def main(argv=None) -> int:
 
 
 def _margin(text: str) -> float | None:
-    """A --depth-gate-margins value: 'off' (None) or metres >= 0."""
+    """A --depth-gate-margins or --ground-heights value: 'off' (None) or metres >= 0."""
     if text == "off":
         return None
     try:
@@ -183,12 +195,14 @@ def _plot(rows: list[dict], split: str, png: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = [dict(r, depth_gate=-1.0 if r["depth_gate"] is None else r["depth_gate"]) for r in rows]
+    rows = [dict(r, depth_gate=-1.0 if r["depth_gate"] is None else r["depth_gate"],
+                 ground_height=-1.0 if r["ground_height"] is None else r["ground_height"]) for r in rows]
     by_gate = len({r["depth_gate"] for r in rows}) > 1
     by_iou = not by_gate and len({r["cross_class_iou"] for r in rows}) > 1
     x_key, group_key = (("depth_gate", "min_score") if by_gate else ("cross_class_iou", "min_score") if by_iou
                         else ("min_score", "cross_class_iou"))
-    fixed = {k: rows[0][k] for k in ("min_score", "cross_class_iou", "depth_gate") if k not in (x_key, group_key)}
+    fixed = {k: rows[0][k] for k in ("min_score", "cross_class_iou", "depth_gate", "ground_height")
+             if k not in (x_key, group_key)}
     rows = [r for r in rows if all(r[k] == v for k, v in fixed.items())]
     metrics = ("balanced", "soft_balanced", "fg_recall", "bg_bleed", "fg_other")
     groups = sorted({r[group_key] for r in rows})

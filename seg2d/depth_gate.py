@@ -28,7 +28,7 @@ from scenes.classes import depth_allowance
 
 from .model import RawPrediction
 
-__all__ = ["class_allowance", "depth_windows", "instance_depths", "point_cells"]
+__all__ = ["class_allowance", "depth_windows", "instance_quantiles", "point_cells"]
 
 
 def class_allowance(margin: float) -> torch.Tensor:
@@ -46,16 +46,17 @@ def point_cells(uv: np.ndarray, image_hw: tuple[int, int], raw: RawPrediction) -
     return torch.from_numpy(row * wm + col)
 
 
-def instance_depths(inside: torch.Tensor, depth: torch.Tensor, min_points: int, quantile: float = 0.5) -> torch.Tensor:
-    """[N] the ``quantile`` of ``depth`` [P] over the points ``inside`` [N, P] each instance's mask: the sorted
-    value at index floor((n - 1) * quantile) of its n points (0.5: the lower median); NaN where fewer than
-    ``min_points`` are inside."""
+def instance_quantiles(inside: torch.Tensor, values: torch.Tensor, min_points: int,
+                       quantile: float = 0.5) -> torch.Tensor:
+    """[N] the ``quantile`` of ``values`` [P] (point depths here, heights in ``seg2d.ground_filter``) over the
+    points ``inside`` [N, P] each instance's mask: the sorted value at index floor((n - 1) * quantile) of its
+    n points (0.5: the lower median); NaN where fewer than ``min_points`` are inside."""
     if not 0.0 <= quantile <= 1.0:
         raise ValueError(f"quantile must be in [0, 1], got {quantile}")
     n = inside.sum(dim=1)
     if inside.shape[1] == 0:
         return torch.full((inside.shape[0],), float("nan"))
-    ordered = torch.where(inside, depth[None, :], torch.tensor(float("inf"))).sort(dim=1).values   # [N, P]
+    ordered = torch.where(inside, values[None, :], torch.tensor(float("inf"))).sort(dim=1).values   # [N, P]
     at = torch.floor((n - 1).clamp(min=0).double() * quantile).long()
     value = ordered.gather(1, at[:, None])[:, 0]
     return torch.where(n >= min_points, value, torch.tensor(float("nan")))
@@ -68,7 +69,7 @@ def depth_windows(raw: RawPrediction, uv: np.ndarray, depth: np.ndarray, image_h
     """(2, h, w) float32 [near, far] per pixel of a ``map_hw`` score map of one image (module docstring).
 
     uv [P, 2] and depth [P]: the image's keyframe LiDAR points in view (``Sample.keyframe_points_in_view``)
-    in the pixel frame of an ``image_hw`` image. ``quantile``: see :func:`instance_depths` (painting uses the
+    in the pixel frame of an ``image_hw`` image. ``quantile``: see :func:`instance_quantiles` (painting uses the
     median).
     """
     hm, wm = raw.mask_probs.shape[-2:]
@@ -79,7 +80,7 @@ def depth_windows(raw: RawPrediction, uv: np.ndarray, depth: np.ndarray, image_h
         flat = raw.mask_probs.reshape(n, -1).float()                                 # [N, Hm*Wm]
         cell = point_cells(uv, image_hw, raw)
         d = torch.from_numpy(np.asarray(depth, np.float32))
-        med = instance_depths(flat[:, cell] > mask_threshold, d, min_points, quantile)  # [N]
+        med = instance_quantiles(flat[:, cell] > mask_threshold, d, min_points, quantile)  # [N]
         allow = class_allowance(margin)[raw.detections.classes]                       # [N]
         dom = (raw.detections.scores[:, None].float() * flat).argmax(dim=0)           # [Hm*Wm]
         own = flat.gather(0, dom[None])[0] > mask_threshold

@@ -243,11 +243,14 @@ class SegmenterScoreSource:
         depth_gate_margin: with :meth:`score_maps_and_windows`, the margin in metres of each map's depth
             windows (``seg2d.depth_gate``); None: no windows.
         depth_gate_quantile: the order statistic of an instance's depths its window centres on (0.5: median).
+        ground_height: with :meth:`score_maps_and_windows`, drop the instances whose keyframe points lie below
+            this many metres above the ego frame's ground (``seg2d.ground_filter``); None: keep them.
     """
 
     def __init__(self, model: LWSISModel, input_scale: float = 1.0, batch_size: int = 2,
                  min_score: float = 0.0, map_size: str = "image", cross_class_iou: float = 1.0,
-                 depth_gate_margin: float | None = None, depth_gate_quantile: float = 0.5) -> None:
+                 depth_gate_margin: float | None = None, depth_gate_quantile: float = 0.5,
+                 ground_height: float | None = None) -> None:
         check_input_scale(input_scale, "input_scale")
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
@@ -264,6 +267,9 @@ class SegmenterScoreSource:
         if not 0.0 <= depth_gate_quantile <= 1.0:
             raise ValueError(f"depth_gate_quantile must be in [0, 1], got {depth_gate_quantile}")
         self.depth_gate_margin, self.depth_gate_quantile = depth_gate_margin, depth_gate_quantile
+        if ground_height is not None and not ground_height >= 0:
+            raise ValueError(f"ground_height must be >= 0 metres or None, got {ground_height}")
+        self.ground_height = ground_height
         self.model = inference_copy(model)
         self.input_scale, self.batch_size, self.min_score = input_scale, batch_size, min_score
         self.num_classes = model.fcos.num_classes
@@ -273,6 +279,7 @@ class SegmenterScoreSource:
         cls, path: str | Path, input_scale: float | None = None, batch_size: int = 2, device: str = "cpu",
         min_score: float = 0.0, map_size: str = "image", precision: str | None = None,
         cross_class_iou: float = 1.0, depth_gate_margin: float | None = None, depth_gate_quantile: float = 0.5,
+        ground_height: float | None = None,
     ) -> "SegmenterScoreSource":
         """``input_scale=None`` runs the model at the scale it was trained at (``input.scale``): the
         receptive fields and FCOS levels were learned at that object size, so full-resolution input shifts
@@ -289,7 +296,7 @@ class SegmenterScoreSource:
         if dtype is not None:
             model.set_compute(dtype, cfg.compute.channels_last)
         return cls(model, cfg.input.scale if input_scale is None else input_scale, batch_size, min_score,
-                   map_size, cross_class_iou, depth_gate_margin, depth_gate_quantile)
+                   map_size, cross_class_iou, depth_gate_margin, depth_gate_quantile, ground_height)
 
     def _predictions(self, images: Sequence[np.ndarray]) -> Iterator[tuple[RawPrediction, np.ndarray]]:
         """(raw prediction, image) of each image, run ``batch_size`` images at a time."""
@@ -315,22 +322,37 @@ class SegmenterScoreSource:
     def _score_map(self, raw: RawPrediction, hw: tuple[int, int]) -> np.ndarray:
         return np.asarray(combine_scores(raw, self.num_classes, hw).cpu().numpy(), dtype=np.float32)  # no copy
 
+    @property
+    def needs_lidar(self) -> bool:
+        """Whether the maps need each image's keyframe LiDAR points (:meth:`score_maps_and_windows`)."""
+        return self.depth_gate_margin is not None or self.ground_height is not None
+
     def score_maps(self, images: Sequence[np.ndarray]) -> list[np.ndarray]:
         """One (NUM_SCORE_CHANNELS, h, w) float32 map per image, at the resolution ``map_size`` names."""
+        if self.ground_height is not None:
+            raise ValueError("ground_height drops instances by their LiDAR points: use score_maps_and_windows")
         return [self._score_map(raw, self._map_hw(raw, im)) for raw, im in self._predictions(images)]
 
     def score_maps_and_windows(self, images: Sequence[np.ndarray],
-                               points: Sequence[tuple[np.ndarray, np.ndarray]]
+                               points: Sequence[tuple[np.ndarray, np.ndarray]],
+                               heights: Sequence[np.ndarray] | None = None,
                                ) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
         """``score_maps`` plus each map's (2, h, w) depth window (``seg2d.depth_gate``), from ``points``: per
-        image, (uv [P, 2], depth [P]) of its keyframe LiDAR points in view. Windows are None without a
-        ``depth_gate_margin``."""
+        image, (uv [P, 2], depth [P]) of its keyframe LiDAR points in view, and with a ``ground_height``
+        ``heights``: per image, those points' ego-frame heights [P] (``seg2d.ground_filter`` drops the
+        instances lying on the ground first). Windows are None without a ``depth_gate_margin``."""
         from .depth_gate import depth_windows
+        from .ground_filter import drop_ground_instances
 
         if len(points) != len(images):
             raise ValueError(f"{len(points)} point sets for {len(images)} images")
+        if self.ground_height is not None and (heights is None or len(heights) != len(images)):
+            raise ValueError(f"ground_height needs one height array per image, got "
+                             f"{'none' if heights is None else len(heights)} for {len(images)} images")
         maps, windows = [], []
-        for (raw, im), (uv, depth) in zip(self._predictions(images), points):
+        for i, ((raw, im), (uv, depth)) in enumerate(zip(self._predictions(images), points)):
+            if self.ground_height is not None:
+                raw = drop_ground_instances(raw, uv, heights[i], im.shape[:2], self.ground_height)
             hw = self._map_hw(raw, im)
             maps.append(self._score_map(raw, hw))
             windows.append(None if self.depth_gate_margin is None else

@@ -36,12 +36,14 @@ class SegmenterPaintSource:
         depth_gate_margin: metres; gate each camera's painting by the depth windows of ``seg2d.depth_gate``,
             from the sample's keyframe LiDAR (None: no gate).
         depth_gate_quantile: the order statistic the windows centre on (0.5: the median).
+        ground_height: metres; drop the instances whose keyframe LiDAR points lie on the ground
+            (``seg2d.ground_filter``; None: keep them).
     """
 
     def __init__(self, checkpoint: str | Path, input_scale: float | None = None, device: str = "cpu",
                  min_score: float = 0.0, map_size: str = "model", precision: str | None = None,
                  cross_class_iou: float = 1.0, depth_gate_margin: float | None = None,
-                 depth_gate_quantile: float = 0.5) -> None:
+                 depth_gate_quantile: float = 0.5, ground_height: float | None = None) -> None:
         from .inference import SegmenterScoreSource
 
         self.checkpoint = Path(checkpoint)
@@ -51,7 +53,8 @@ class SegmenterPaintSource:
                                                         batch_size=6, min_score=min_score, map_size=map_size,
                                                         precision=precision, cross_class_iou=cross_class_iou,
                                                         depth_gate_margin=depth_gate_margin,
-                                                        depth_gate_quantile=depth_gate_quantile)
+                                                        depth_gate_quantile=depth_gate_quantile,
+                                                        ground_height=ground_height)
         self.precision = None if precision is None else str(self.seg.model.compute_dtype).removeprefix("torch.")
         self._sha = file_sha256(self.checkpoint)
 
@@ -67,6 +70,8 @@ class SegmenterPaintSource:
             out["depth_gate_margin"] = self.seg.depth_gate_margin
             if self.seg.depth_gate_quantile != 0.5:  # likewise
                 out["depth_gate_quantile"] = self.seg.depth_gate_quantile
+        if self.seg.ground_height is not None:  # likewise
+            out["ground_height"] = self.seg.ground_height
         if self.precision is not None:  # the dtype resolved on this machine ("auto" names what it ran)
             out["precision"] = self.precision
         return out
@@ -79,6 +84,8 @@ class SegmenterPaintSource:
 
     def score_maps(self, sample: Sample) -> Mapping[str, np.ndarray]:
         """{camera name: (NUM_SCORE_CHANNELS, H, W) float32} for every camera of the sample, one forward."""
+        if self.seg.needs_lidar:
+            return self.score_maps_and_depth_windows(sample)[0]
         names = list(sample.cameras)
         return dict(zip(names, self.seg.score_maps([sample.cameras[n].image for n in names])))
 
@@ -88,8 +95,10 @@ class SegmenterPaintSource:
         forward."""
         names = list(sample.cameras)
         images = [sample.cameras[n].image for n in names]
-        if self.seg.depth_gate_margin is None:
+        if not self.seg.needs_lidar:
             return dict(zip(names, self.seg.score_maps(images))), None
-        maps, windows = self.seg.score_maps_and_windows(images, [sample.keyframe_points_in_view(n) for n in names])
-        return dict(zip(names, maps)), dict(zip(names, windows))
+        heights = None if self.seg.ground_height is None else [sample.keyframe_heights_in_view(n) for n in names]
+        maps, windows = self.seg.score_maps_and_windows(images, [sample.keyframe_points_in_view(n) for n in names],
+                                                        heights)
+        return dict(zip(names, maps)), (None if self.seg.depth_gate_margin is None else dict(zip(names, windows)))
 

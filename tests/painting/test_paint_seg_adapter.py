@@ -29,7 +29,7 @@ def test_seg_checkpoint_paints_a_store(tiny_world_root, tmp_path, capsys):
     save_segmenter(ckpt, build_model(cfg), cfg)
     out = tmp_path / "store"
     rc = load_script("paint_dataset").main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT, "--seg", str(ckpt),
-                         "--seg-input-scale", "0.25", "--seg-cross-class-iou", "0.6", "--seg-depth-gate", "2.5", "--seg-depth-gate-quantile", "0.25", "--shard", "0/3", "--out", str(out),
+                         "--seg-input-scale", "0.25", "--seg-cross-class-iou", "0.6", "--seg-depth-gate", "2.5", "--seg-depth-gate-quantile", "0.25", "--seg-ground-height", "0.3", "--shard", "0/3", "--out", str(out),
                          "--quiet"])
     assert rc == 0
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -40,17 +40,19 @@ def test_seg_checkpoint_paints_a_store(tiny_world_root, tmp_path, capsys):
     assert src["kind"] == "seg2d" and len(src["checkpoint_sha256"]) == 64 and src["input_scale"] == 0.25
     assert src["cross_class_iou"] == 0.6  # the flag reaches the source, and the store's identity
     assert src["depth_gate_margin"] == 2.5 and src["depth_gate_quantile"] == 0.25  # likewise
+    assert src["ground_height"] == 0.3  # likewise
     pts = store.load(store.tokens[0])
     seen = pts[:, 5:].sum(axis=1) > 0
     assert seen.mean() > 0.5
     np.testing.assert_allclose(pts[seen, 5:].sum(axis=1), 1.0, atol=1e-6)
 
 
-def test_seg_negative_depth_gate_is_a_clear_error(tiny_world_root, tmp_path, capsys):
+@pytest.mark.parametrize("flag", ["--seg-depth-gate", "--seg-ground-height"])
+def test_seg_negative_lidar_filter_is_a_clear_error(tiny_world_root, tmp_path, capsys, flag):
     rc = load_script("paint_dataset").main(["--data", str(tiny_world_root), "--version", VERSION, "--split", VAL_SPLIT,
-                         "--seg", str(tmp_path / "any.pt"), "--seg-depth-gate", "-2", "--out", str(tmp_path / "s"),
+                         "--seg", str(tmp_path / "any.pt"), flag, "-2", "--out", str(tmp_path / "s"),
                          "--quiet"])
-    assert rc == 2 and "--seg-depth-gate" in capsys.readouterr().err and not (tmp_path / "s").exists()
+    assert rc == 2 and flag in capsys.readouterr().err and not (tmp_path / "s").exists()
 
 
 def test_seg_missing_checkpoint_is_a_clear_error(tiny_world_root, tmp_path, capsys):

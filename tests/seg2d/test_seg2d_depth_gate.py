@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from scenes.classes import CLASS_TO_ID, MEAN_SIZE_WLH
-from seg2d.depth_gate import class_allowance, depth_windows, instance_depths, point_cells
+from seg2d.depth_gate import class_allowance, depth_windows, instance_quantiles, point_cells
 from seg2d.fcos_postprocess import Detections
 from seg2d.model import RawPrediction
 
@@ -41,12 +41,12 @@ def test_point_cells_follow_the_model_scale_and_stride():
     assert cells.tolist() == [0, 0, 1, 12, 15]   # the last one clipped into the grid
 
 
-def test_instance_depths_are_medians_over_the_mask_and_nan_when_too_few():
+def test_instance_quantiles_are_medians_over_the_mask_and_nan_when_too_few():
     inside = torch.tensor([[True, True, True, False], [True, False, False, False]])
     d = torch.tensor([10.0, 12.0, 30.0, 99.0])
-    med = instance_depths(inside, d, min_points=2)
+    med = instance_quantiles(inside, d, min_points=2)
     assert float(med[0]) == 12.0 and torch.isnan(med[1])
-    assert torch.isnan(instance_depths(torch.zeros(2, 0, dtype=torch.bool), torch.zeros(0), 1)).all()
+    assert torch.isnan(instance_quantiles(torch.zeros(2, 0, dtype=torch.bool), torch.zeros(0), 1)).all()
 
 
 def test_windows_of_two_instances_on_known_points():
@@ -172,8 +172,8 @@ def test_nan_and_missing_points_leave_the_windows_open(seg2d_tiny_world):
 def test_instance_depth_quantiles_pick_the_order_statistic():
     inside = torch.tensor([[True, True, True, True, False]])
     d = torch.tensor([30.0, 10.0, 20.0, 40.0, 1.0])
-    assert [float(instance_depths(inside, d, 1, q)[0]) for q in (0.0, 0.25, 0.5, 1.0)] == [10.0, 10.0, 20.0, 40.0]
+    assert [float(instance_quantiles(inside, d, 1, q)[0]) for q in (0.0, 0.25, 0.5, 1.0)] == [10.0, 10.0, 20.0, 40.0]
     # 0.5 is torch's (lower) median
-    assert float(instance_depths(inside, d, 1)[0]) == float(torch.nanmedian(d[:4]))
+    assert float(instance_quantiles(inside, d, 1)[0]) == float(torch.nanmedian(d[:4]))
     with pytest.raises(ValueError, match="quantile"):
-        instance_depths(inside, d, 1, 1.5)
+        instance_quantiles(inside, d, 1, 1.5)

@@ -86,3 +86,24 @@ def test_a_bad_depth_gate_margin_is_refused_by_name(capsys):
         load_script("seg2d_paint_threshold").main(["--ckpt", "x.pt", "--data", "d", "--split", "s", "--out", "o",
                                                    "--depth-gate-margins", "off", "-1"])
     assert e.value.code == 2 and "--depth-gate-margins" in capsys.readouterr().err
+
+
+def test_the_ground_filter_only_drops_instances(seg2d_tiny_world, tmp_path):
+    from seg2d.checkpoint import save_segmenter
+
+    save_segmenter(tmp_path / "seg.pt", tiny_model("lwsis", ACCEPTING), tiny_config("lwsis", ACCEPTING), {})
+    rc = load_script("seg2d_paint_threshold").main([
+        "--ckpt", str(tmp_path / "seg.pt"), "--data", str(seg2d_tiny_world), "--version", VERSION,
+        "--split", VAL_SPLIT, "--thresholds", "0.0", "--ground-heights", "off", "0", "100",
+        "--out", str(tmp_path / "out"), "--threads", "1"])
+    assert rc == 0
+    rows = json.loads((tmp_path / "out" / "paint_threshold.json").read_text())["rows"]
+    for occ in ("occlusion off", "occlusion on"):
+        by = {r["ground_height"]: r for r in rows if r["occlusion"] == occ}
+        assert set(by) == {None, 0.0, 100.0}
+        assert len({(r["bg_seen"], r["fg_seen"]) for r in by.values()}) == 1
+        # nothing lies below the ground: the filter at 0 m changes nothing
+        assert {k: v for k, v in by[0.0].items() if k != "ground_height"} == \
+            {k: v for k, v in by[None].items() if k != "ground_height"}
+        # at 100 m every instance with points in its mask goes: less painted foreground
+        assert by[100.0]["bg_fg"] < by[None]["bg_fg"] and by[100.0]["fg_right"] <= by[None]["fg_right"]
