@@ -72,6 +72,8 @@ class PaintStageConfig:
     seg_map_size: str = "model"             # segmenter score maps at its input resolution, or "image"
     seg_cross_class_iou: float = 1.0        # < 1: suppress segmenter detections across classes at this box IoU
     seg_depth_gate: Optional[float] = None  # metres: refuse points outside their instance's LiDAR depth window
+    seg_depth_gate_quantile: float = 0.5    # the order statistic of an instance's LiDAR depths its window centres on
+    seg_ground_height: Optional[float] = None  # metres: drop segmenter instances whose LiDAR points lie on the ground
     oracle_stride: int = 1
     # segmenter inference precision (fp32, bf16, auto; None: each checkpoint's compute.precision). bf16
     # inference pays where bf16 training does not (docs/BENCHMARKS.md, "bf16 inference for painting")
@@ -84,6 +86,11 @@ class PaintStageConfig:
         require(0 <= self.seg_min_score < 1, "seg_min_score", "must lie in [0, 1)")
         require(0 < self.seg_cross_class_iou <= 1, "seg_cross_class_iou", "must lie in (0, 1]")
         require(self.seg_depth_gate is None or self.seg_depth_gate >= 0, "seg_depth_gate", "must be >= 0 metres")
+        require(0 <= self.seg_depth_gate_quantile <= 1, "seg_depth_gate_quantile", "must lie in [0, 1]")
+        require(self.seg_depth_gate_quantile == 0.5 or self.seg_depth_gate is not None, "seg_depth_gate_quantile",
+                "needs seg_depth_gate")
+        require(self.seg_ground_height is None or self.seg_ground_height >= 0, "seg_ground_height",
+                "must be >= 0 metres")
         require(self.seg_map_size in ("model", "image"), "seg_map_size", "must be model or image")
         if self.seg_input_scale is not None:  # the segmenter's own range, defined once (seg2d.config)
             check_input_scale(self.seg_input_scale, "seg_input_scale")

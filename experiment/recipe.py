@@ -202,6 +202,12 @@ class Recipe:
             if p.seg_depth_gate is not None:  # likewise
                 src_args += ["--seg-depth-gate", str(p.seg_depth_gate)]
                 src_key["depth_gate_margin"] = p.seg_depth_gate
+                if p.seg_depth_gate_quantile != 0.5:  # likewise
+                    src_args += ["--seg-depth-gate-quantile", str(p.seg_depth_gate_quantile)]
+                    src_key["depth_gate_quantile"] = p.seg_depth_gate_quantile
+            if p.seg_ground_height is not None:  # likewise
+                src_args += ["--seg-ground-height", str(p.seg_ground_height)]
+                src_key["ground_height"] = p.seg_ground_height
             if p.seg_precision is not None:  # likewise; "auto" keys as "auto": the store records what it ran
                 src_args += ["--seg-precision", p.seg_precision]
                 src_key["precision"] = p.seg_precision

@@ -32,6 +32,8 @@ def test_presets_load(path):
     ("paint.seg_precision=fp16", "paint.seg_precision"),
     ("paint.seg_cross_class_iou=0", "paint.seg_cross_class_iou"),
     ("paint.seg_depth_gate=-1", "paint.seg_depth_gate"),
+    ("paint.seg_depth_gate_quantile=0.25", "paint.seg_depth_gate_quantile"),   # no gate to centre
+    ("paint.seg_ground_height=-0.3", "paint.seg_ground_height"),
 ])
 def test_bad_recipes_name_the_key(override, key):
     with pytest.raises(ConfigError) as e:
@@ -91,12 +93,31 @@ def test_eval_train_adds_the_training_split_evaluation_to_the_detector_runs_only
     assert seen[1][i + 1] == "synthetic_train"
 
 
+def test_the_depth_gate_quantile_reaches_the_command_and_keys_only_off_the_median(tmp_path, monkeypatch):
+    import experiment.recipe as recipe_mod
+
+    def stages(overrides):
+        return {s.name: s for s in Recipe(load_experiment("configs/experiment/tiny.yaml", overrides), tmp_path / "r").stages()}
+    gate = ["paint.seg_depth_gate=4.0"]
+    median, low = stages(gate + ["paint.seg_depth_gate_quantile=0.5"]), stages(gate + ["paint.seg_depth_gate_quantile=0.25"])
+    assert {n: s.key_hash for n, s in median.items()} == {n: s.key_hash for n, s in stages(gate).items()}
+    seg_paint = sorted(n for n in low if n.startswith("paint ") and n != "paint oracle")
+    assert seg_paint and all(low[n].key_hash != median[n].key_hash for n in seg_paint)
+    seen = []
+    monkeypatch.setattr(recipe_mod, "run_command", lambda cmd, log, stage, **kw: seen.append([str(c) for c in cmd]))
+    median[seg_paint[0]].run(tmp_path / "f", False)
+    low[seg_paint[0]].run(tmp_path / "g", False)
+    assert "--seg-depth-gate-quantile" not in seen[0]
+    assert seen[2][seen[2].index("--seg-depth-gate-quantile") + 1] == "0.25"
+
+
 @pytest.mark.parametrize("override,flag,value", [("paint.seg_precision=bf16", "--seg-precision", "bf16"),
                                                  ("paint.seg_cross_class_iou=0.5", "--seg-cross-class-iou", "0.5"),
-                                                 ("paint.seg_depth_gate=4.0", "--seg-depth-gate", "4.0")])
+                                                 ("paint.seg_depth_gate=4.0", "--seg-depth-gate", "4.0"),
+                                                 ("paint.seg_ground_height=0.3", "--seg-ground-height", "0.3")])
 def test_segmenter_paint_options_reach_the_painting_command_and_the_segmenter_stores_keys_only(
         tmp_path, monkeypatch, override, flag, value):
-    """paint.seg_precision, paint.seg_cross_class_iou, paint.seg_depth_gate: unset, the paint stages' keys are
+    """paint.seg_precision, paint.seg_cross_class_iou, paint.seg_depth_gate, paint.seg_ground_height: unset, the paint stages' keys are
     those of earlier runs;
     set, they change the segmenter-painted stores' keys and what follows them (their detectors), and reach
     paint_dataset.py."""
