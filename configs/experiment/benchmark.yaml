@@ -27,8 +27,10 @@ paint:
   # (docs/BENCHMARKS.md, "Cross-class suppression before painting").
   seg_cross_class_iou: 1.0
   # No depth gate (seg_depth_gate unset). At 4 m, the held-out balance's choice, it lowered the held-out bleed
-  # from 5.5% to 3.5% but gained the detector only 0.8 mAP there, below the 2.0 adoption bar
-  # (docs/BENCHMARKS.md, "The depth gate").
+  # from 5.5% to 3.5%, but it gained the held-out detector only +0.55 mAP over two seeds at the median, and
+  # +1.54 mAP at seg_depth_gate_quantile 0.25. Both are below the 2.0 adoption bar (docs/BENCHMARKS.md,
+  # "The depth gate"). No ground filter either (seg_ground_height unset): on held-out scenes the balance
+  # kept it off (docs/BENCHMARKS.md, "Ground instances").
 det3d:
   raw: configs/det3d/synthetic_raw.yaml
   painted: configs/det3d/synthetic_painted.yaml
