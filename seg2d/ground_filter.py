@@ -13,7 +13,9 @@ a road patch's stay on it.
   frame's z = 0 plane (nuScenes puts the ego frame's origin on the ground under the vehicle; the synthetic
   world is flat). On a slope the plane and the road part with distance: a road that falls away by more than
   ``ground_height`` - (an object's height) below the ego can hide a real object there, so keep
-  ``ground_height`` well under the smallest class's height.
+  ``ground_height`` well under the smallest class's height. A far object the LiDAR hits with one low scan
+  ring looks the same: on the real nuScenes keyframe in tests/data a car 75 m away has its 5 points at
+  0.12-0.14 m (the road there lies 0.28 m below the ego plane), so 0.3 m would drop it.
 - A ground instance is dropped before the score map is composed: its pixels are painted as though it had
   not been detected (background, or another instance beneath it), not refused as the depth gate refuses.
 

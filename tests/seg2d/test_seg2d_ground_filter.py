@@ -139,3 +139,29 @@ def test_the_paint_source_drops_ground_instances_from_its_maps(seg2d_tiny_world,
         SegmenterPaintSource(ckpt, ground_height=-1.0)
     with pytest.raises(ValueError, match="ground_height"):
         high.seg.score_maps([sample.cameras[names[0]].image])
+
+
+def test_on_the_real_keyframe_the_ground_is_the_ego_plane_and_a_sparse_far_car_lies_below_0_3_m(real_sample_dir):
+    """The filter's two assumptions, on real nuScenes: the road lies at the ego frame's z = 0, and an object
+    rises above it. The second fails for a sparse, far object: of the 38 GT boxes holding >= 3 keyframe
+    points, one car has a 0.9-quantile height below 0.3 m: 75 m away, 5 points on one scan ring 0.12-0.14 m up, its box's
+    bottom 0.28 m below the ego plane. A perfect mask of it would be dropped at ground_height 0.3
+    (docs/BENCHMARKS.md, "Ground instances")."""
+    from scenes.geometry import points_in_boxes, transform_points
+    from scenes.sample_json import load_sample_json
+    from seg2d.depth_gate import instance_quantiles
+
+    sample, _ = load_sample_json(real_sample_dir)
+    key = sample.points[sample.points[:, 4] == 0]
+    ego = transform_points(sample.lidar2ego, key[:, :3].astype(np.float64))
+    near = (np.hypot(ego[:, 0], ego[:, 1]) > 3) & (np.hypot(ego[:, 0], ego[:, 1]) < 20)
+    counts, edges = np.histogram(ego[near, 2], bins=np.arange(-1.0, 3.0, 0.05))
+    assert abs(edges[counts.argmax()]) <= 0.05                   # the densest 5 cm of height: the road, at z = 0
+    inside = torch.from_numpy(points_in_boxes(key[:, :3], sample.boxes.centers, sample.boxes.sizes,
+                                              sample.boxes.yaws).T.copy())   # [boxes, points]
+    top = instance_quantiles(inside, torch.from_numpy(ego[:, 2].astype(np.float32)), min_points=3, quantile=0.9)
+    held = torch.isfinite(top)
+    low = held & (top < 0.3)
+    assert int(held.sum()) == 38 and int(low.sum()) == 1
+    j = int(torch.nonzero(low)[0, 0])
+    assert sample.boxes.names[j] == "car" and int(inside[j].sum()) == 5
