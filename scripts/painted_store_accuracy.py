@@ -20,6 +20,10 @@ object's outline onto what stands behind it); with
 that store paints a foreground class too (painting's parallax, not the masks); ``on_ground`` counts the same
 sources over the bleeding points less than ``--ground-height`` above the ego frame's z = 0 plane (the ground
 under the ego vehicle in nuScenes; the synthetic world is flat): road, pavement and grass painted a class.
+``in_view`` repeats bleed and recall over the points in view, those a camera sees beyond the store's
+near plane (``min_depth`` in its manifest's paint config), painted or not: a filter that refuses points
+(occlusion, depth gate) leaves them unpainted, which the seen-point rates above drop from their
+denominators; with no such filter the two sets agree (up to the projection's rounding at an image edge).
 Prints one JSON object.
 """
 from __future__ import annotations
@@ -58,6 +62,8 @@ def main(argv=None) -> int:
     k = len(DETECTION_CLASSES) + 1                     # channel 0 is background (docs/CONVENTIONS.md)
     confusion = np.zeros((k, k), np.int64)              # [box channel, top-scoring channel] of the seen points
     by_source = np.zeros((2, len(BLEED_SOURCES)), np.int64)   # [all, on the ground] bleeding points per source
+    in_view = np.zeros(2, np.int64)                            # [background, object] keyframe points in view
+    near = float(store.manifest.get("paint", {}).get("min_depth", 1.0))
     for path, st in ((args.store, store), (args.reference, reference)):
         lacking = [t for t in reader.sample_tokens if st is not None and t not in st]
         if lacking:
@@ -70,6 +76,8 @@ def main(argv=None) -> int:
         boxes = sample.boxes
         gt, _ = gt_channels(painted, boxes)
         seen, pred = seen_and_argmax(painted)
+        viewed = _in_view(sample, painted[:, :3], near)
+        in_view += [int((viewed & (gt == 0)).sum()), int((viewed & (gt > 0)).sum())]
         confusion += np.bincount(gt[seen].astype(np.int64) * k + pred[seen], minlength=k * k).reshape(k, k)
         ref = None
         if reference is not None:
@@ -98,10 +106,25 @@ def main(argv=None) -> int:
     print(json.dumps({"store": args.store, "samples": samples, "bg_bleed": ratio("bg_painted_fg", "bg_seen"),
                       "fg_recall": ratio("fg_right", "fg_seen"), "fg_precision": ratio("pred_fg_right", "pred_fg"),
                       "unit": "percent of keyframe points", **counts, "per_class": per_class,
+                      "in_view": {"min_depth_m": near, "bg_in_view": int(in_view[0]), "fg_in_view": int(in_view[1]),
+                                  "bg_bleed": pct(counts["bg_painted_fg"], in_view[0]),
+                                  "fg_recall": pct(counts["fg_right"], in_view[1])},
                       "bleed_sources": _sources_summary(by_source, counts["bg_seen"], args, BLEED_SOURCES),
                       "confusion": {"channels": ["background", *DETECTION_CLASSES], "rows": "box channel",
                                     "columns": "top-scoring channel", "counts": confusion.tolist()}}, indent=1))
     return 0 if samples else 2
+
+
+def _in_view(sample, xyz, min_depth: float):
+    """[N] bool: the points some camera of ``sample`` sees beyond ``min_depth`` (painting's projection rule)."""
+    import numpy as np
+
+    from scenes.geometry import project_points
+
+    out = np.zeros(len(xyz), bool)
+    for name, cam in sample.cameras.items():
+        out |= project_points(xyz, sample.lidar2img(name), cam.width, cam.height, min_depth=min_depth)[2]
+    return out
 
 
 def _sources_summary(by_source, bg_seen: int, args, names) -> dict:

@@ -136,3 +136,27 @@ def test_bleed_sources_add_up_and_a_reference_takes_its_own(tiny_world_root, tmp
     # a store painted with another near-range cut holds other points: refused, naming it and the sample
     with pytest.raises(DataError, match=r"cut.*sample \w+: its \d+ keyframe points are not the store's"):
         script.main(base + ["--reference", str(tmp_path / "cut")])
+
+
+def test_in_view_rates_keep_the_points_a_filter_refuses(tiny_world_root, tmp_path, capsys):
+    """Without a filter the points in view are the seen ones; with the occlusion filter the seen set shrinks
+    but the points in view stay those of the unfiltered store, so the in-view rates count refused points as
+    painted nothing."""
+    from painting.config import load_paint_config
+
+    script = load_script("painted_store_accuracy")
+    outs = {}
+    for name, cfg in (("plain", PaintConfig()), ("occ", load_paint_config(None, ["occlusion.enabled=true"]))):
+        spec = DatasetSpec(str(tiny_world_root), VERSION, VAL_SPLIT, nsweeps=1)
+        run_job(PaintJob(spec, str(tmp_path / name), cfg,
+                         functools.partial(OracleSource, str(tiny_world_root), VERSION), progress=False))
+        assert script.main(["--store", str(tmp_path / name), "--data", str(tiny_world_root), "--split", VAL_SPLIT]) == 0
+        outs[name] = json.loads(capsys.readouterr().out)
+    plain, occ = outs["plain"], outs["occ"]
+    assert plain["in_view"]["min_depth_m"] == 1.0
+    assert (plain["in_view"]["bg_in_view"], plain["in_view"]["fg_in_view"]) == (plain["bg_seen"], plain["fg_seen"])
+    assert plain["in_view"]["bg_bleed"] == plain["bg_bleed"] and plain["in_view"]["fg_recall"] == plain["fg_recall"]
+    assert (occ["in_view"]["bg_in_view"], occ["in_view"]["fg_in_view"]) == (plain["bg_seen"], plain["fg_seen"])
+    assert occ["bg_seen"] < plain["bg_seen"]                      # the filter refuses some points here
+    assert occ["in_view"]["bg_bleed"] == round(100.0 * occ["bg_painted_fg"] / plain["bg_seen"], 3)
+    assert occ["in_view"]["fg_recall"] == round(100.0 * occ["fg_right"] / plain["fg_seen"], 3) <= occ["fg_recall"]
