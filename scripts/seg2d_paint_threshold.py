@@ -186,10 +186,10 @@ def _filtered(raw, t: float, u: float):
 
 
 def _plot(rows: list[dict], split: str, png: Path) -> None:
-    """One panel per rate, against min_score (or, when several were swept, the depth-gate margin, with the gate
-    off drawn as a horizontal line, else the cross-class IoU, 1 = off): a colour per min_score (or cross-class
-    IoU), occlusion off solid and on dashed. Rows of other knob values than the first are left out of the plot
-    (not the table)."""
+    """One panel per rate, against min_score, or against the first of these that was swept: the ground height,
+    the depth-gate margin (either filter off drawn as a horizontal line) or the cross-class IoU (1 = off). A
+    colour per min_score (or cross-class IoU), occlusion off solid and on dashed. Rows of other knob values
+    than the first are left out of the plot (not the table)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -197,10 +197,12 @@ def _plot(rows: list[dict], split: str, png: Path) -> None:
 
     rows = [dict(r, depth_gate=-1.0 if r["depth_gate"] is None else r["depth_gate"],
                  ground_height=-1.0 if r["ground_height"] is None else r["ground_height"]) for r in rows]
-    by_gate = len({r["depth_gate"] for r in rows}) > 1
-    by_iou = not by_gate and len({r["cross_class_iou"] for r in rows}) > 1
-    x_key, group_key = (("depth_gate", "min_score") if by_gate else ("cross_class_iou", "min_score") if by_iou
-                        else ("min_score", "cross_class_iou"))
+    by_ground = len({r["ground_height"] for r in rows}) > 1
+    by_gate = not by_ground and len({r["depth_gate"] for r in rows}) > 1
+    by_iou = not (by_gate or by_ground) and len({r["cross_class_iou"] for r in rows}) > 1
+    x_key, group_key = (("ground_height", "min_score") if by_ground else ("depth_gate", "min_score") if by_gate
+                        else ("cross_class_iou", "min_score") if by_iou else ("min_score", "cross_class_iou"))
+    off_line = by_gate or by_ground   # the knob off is no value on the axis: a reference line
     fixed = {k: rows[0][k] for k in ("min_score", "cross_class_iou", "depth_gate", "ground_height")
              if k not in (x_key, group_key)}
     rows = [r for r in rows if all(r[k] == v for k, v in fixed.items())]
@@ -211,7 +213,7 @@ def _plot(rows: list[dict], split: str, png: Path) -> None:
         for g, colour in zip(groups, plt.cm.viridis(np.linspace(0, 0.85, len(groups)))):
             for occ, style in (("occlusion off", "-"), ("occlusion on", "--")):
                 rs = sorted((r for r in rows if r["occlusion"] == occ and r[group_key] == g), key=lambda r: r[x_key])
-                if by_gate:   # the gate off is no margin: a reference line, not a point on the curve
+                if off_line:  # the filter off is no value on the axis: a reference line, not a point
                     off = [r for r in rs if r[x_key] < 0]
                     rs = [r for r in rs if r[x_key] >= 0]
                     for r in off:
@@ -219,7 +221,7 @@ def _plot(rows: list[dict], split: str, png: Path) -> None:
                 ax.plot([r[x_key] for r in rs], [r[key] for r in rs], style, color=colour, marker=".",
                         label=f"{group_key} {g:g}, {occ}")
         ax.set_title(f"{key} %", fontsize=9)
-        ax.set_xlabel(x_key + (" (1: off)" if by_iou else " margin m (thin line: off)" if by_gate else ""), fontsize=8)
+        ax.set_xlabel(x_key + (" (1: off)" if by_iou else " m (thin line: off)" if off_line else ""), fontsize=8)
     axes[0].legend(fontsize=6)
     fig.suptitle(f"{split}: keyframe points vs GT 3D boxes", fontsize=9)
     fig.tight_layout()
