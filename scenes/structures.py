@@ -211,8 +211,14 @@ class Sample:
     def keyframe_heights_in_view(self, camera: str, min_depth: float = 1.0) -> np.ndarray:
         """[P] ego-frame height (z, metres above the ego frame's ground plane) of the same points as
         :meth:`keyframe_points_in_view`, in its order."""
-        key, _, _, valid = self._keyframe_projection(camera, min_depth)
-        return transform_points(self.lidar2ego, key[valid, :3].astype(np.float64))[:, 2]
+        return self.keyframe_points_and_heights_in_view(camera, min_depth)[2]
+
+    def keyframe_points_and_heights_in_view(self, camera: str, min_depth: float = 1.0
+                                            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(uv, depth, height) of :meth:`keyframe_points_in_view` and :meth:`keyframe_heights_in_view`, from one
+        projection."""
+        key, uv, depth, valid = self._keyframe_projection(camera, min_depth)
+        return uv[valid], depth[valid], transform_points(self.lidar2ego, key[valid, :3].astype(np.float64))[:, 2]
 
     def _keyframe_projection(self, camera: str, min_depth: float):
         cam = self.cameras[camera]

@@ -119,9 +119,12 @@ def main(argv=None) -> int:
         images = [sample.cameras[n].image for n in names]
         raws = predict(src.model, images, src.input_scale)
         gt, _ = gt_channels(sample.points, sample.boxes)
-        lidar = any(g is not None for g in gates) or any(h is not None for h in grounds)
-        seen = [sample.keyframe_points_in_view(n) for n in names] if lidar else None
-        heights = [sample.keyframe_heights_in_view(n) for n in names] if lidar else None
+        seen = heights = None
+        if any(h is not None for h in grounds):
+            views = [sample.keyframe_points_and_heights_in_view(n) for n in names]
+            seen, heights = [v[:2] for v in views], [v[2] for v in views]
+        elif any(g is not None for g in gates):
+            seen = [sample.keyframe_points_in_view(n) for n in names]
         for t, u, g, h in grid:
             kept = [_filtered(r, t, u) for r in raws]
             if h is not None:

@@ -59,16 +59,20 @@ def test_counts_per_threshold_obey_the_score_rule(seg2d_tiny_world, tmp_path, ca
     assert doc["best_balance"]["occlusion on"]["min_score"] == 1.1
 
 
-def test_the_depth_gate_refuses_points_without_changing_what_is_in_view(seg2d_tiny_world, tmp_path):
+def _swept_rows(world, tmp_path, *axis: str) -> list[dict]:
+    """The rows of a sweep at min_score 0 over ``axis`` (a flag and its values) with the accepting model."""
     from seg2d.checkpoint import save_segmenter
 
     save_segmenter(tmp_path / "seg.pt", tiny_model("lwsis", ACCEPTING), tiny_config("lwsis", ACCEPTING), {})
     rc = load_script("seg2d_paint_threshold").main([
-        "--ckpt", str(tmp_path / "seg.pt"), "--data", str(seg2d_tiny_world), "--version", VERSION,
-        "--split", VAL_SPLIT, "--thresholds", "0.0", "--depth-gate-margins", "off", "0", "1000",
-        "--out", str(tmp_path / "out"), "--threads", "1"])
+        "--ckpt", str(tmp_path / "seg.pt"), "--data", str(world), "--version", VERSION,
+        "--split", VAL_SPLIT, "--thresholds", "0.0", *axis, "--out", str(tmp_path / "out"), "--threads", "1"])
     assert rc == 0
-    rows = json.loads((tmp_path / "out" / "paint_threshold.json").read_text())["rows"]
+    return json.loads((tmp_path / "out" / "paint_threshold.json").read_text())["rows"]
+
+
+def test_the_depth_gate_refuses_points_without_changing_what_is_in_view(seg2d_tiny_world, tmp_path):
+    rows = _swept_rows(seg2d_tiny_world, tmp_path, "--depth-gate-margins", "off", "0", "1000")
     for occ in ("occlusion off", "occlusion on"):
         by = {r["depth_gate"]: r for r in rows if r["occlusion"] == occ}
         assert set(by) == {None, 0.0, 1000.0}
@@ -89,15 +93,7 @@ def test_a_bad_depth_gate_margin_is_refused_by_name(capsys):
 
 
 def test_the_ground_filter_only_drops_instances(seg2d_tiny_world, tmp_path):
-    from seg2d.checkpoint import save_segmenter
-
-    save_segmenter(tmp_path / "seg.pt", tiny_model("lwsis", ACCEPTING), tiny_config("lwsis", ACCEPTING), {})
-    rc = load_script("seg2d_paint_threshold").main([
-        "--ckpt", str(tmp_path / "seg.pt"), "--data", str(seg2d_tiny_world), "--version", VERSION,
-        "--split", VAL_SPLIT, "--thresholds", "0.0", "--ground-heights", "off", "0", "100",
-        "--out", str(tmp_path / "out"), "--threads", "1"])
-    assert rc == 0
-    rows = json.loads((tmp_path / "out" / "paint_threshold.json").read_text())["rows"]
+    rows = _swept_rows(seg2d_tiny_world, tmp_path, "--ground-heights", "off", "0", "100")
     for occ in ("occlusion off", "occlusion on"):
         by = {r["ground_height"]: r for r in rows if r["occlusion"] == occ}
         assert set(by) == {None, 0.0, 100.0}
