@@ -5,6 +5,8 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pytest
+
 REPO = Path(__file__).resolve().parents[1]
 SCANNED_DIRS = ("scenes", "seg2d", "painting", "det3d", "experiment", "scripts", "tests", "docs", "configs")
 SCANNED_FILES = ("README.md", "Makefile", "pyproject.toml")
@@ -86,3 +88,14 @@ def test_conventions_page_matches_the_code():
     for section in ("## Frames and transforms", "## Boxes", "## Classes", "## Points", "## Images and score maps",
                     "## Files", "## Results JSON", "**Checkpoints**"):  # the sections code cites
         assert section in text, section
+
+
+def test_the_license_ships_with_the_package():
+    """The licence is an SPDX expression naming a file the clone has (PEP 639): setuptools ends its support for
+    the older table form on 2027-02-18, after which an install from a clean clone would fail."""
+    tomllib = pytest.importorskip("tomllib")  # Python 3.11+; the package itself supports 3.10
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    assert project["license"] == "Apache-2.0"
+    assert project["license-files"] == ["LICENSE"]
+    text = (REPO / "LICENSE").read_text()
+    assert "Apache License" in text and "Version 2.0, January 2004" in text and "END OF TERMS AND CONDITIONS" in text
