@@ -38,7 +38,8 @@ def write_fixture_dataset(root: str | Path, version: str = "v1.0-fixture", seed:
     """Write the fixture under ``root``; returns ``root``. Splits ``fixture_train``/``fixture_val``.
 
     ``scene_names`` (one per scene) lets a fixture stand in for real data under the official splits, e.g.
-    a scene of ``mini_train`` and one of ``mini_val``.
+    a scene of ``mini_train`` and one of ``mini_val``. With ``objects=1`` only each scene's first keyframe
+    has a box (the one object is seen once); with ``objects=0`` no keyframe has one.
     """
     if scene_names is not None and len(scene_names) != scenes:
         raise ValueError(f"scene_names needs {scenes} names, got {len(scene_names)}")
@@ -82,8 +83,9 @@ def _write_scene(w, rng, name, log, lidar_cs, cam_cs, rig, n_samples, sweeps_bet
     objs = [dict(cat=c, inst=w.add_instance(c, f"{name}-{i}"), p=origin + rng.uniform(-40, 40, 3) * [1, 1, 0.05],
                  v=rng.normal(0, 2, 3) * [1, 1, 0], yaw=rng.uniform(-np.pi, np.pi), attr=_attribute_for(c, rng),
                  size=rng.uniform(0.4, 5.0, 3), seen=rng.random(n_samples) > 0.2) for i, c in enumerate(categories)]
-    objs[0]["seen"][:] = [k == 0 for k in range(n_samples)]  # seen once: nan velocity
-    if n_samples >= 3:
+    if objs:
+        objs[0]["seen"][:] = [k == 0 for k in range(n_samples)]  # seen once: nan velocity
+    if n_samples >= 3 and len(objs) >= 2:
         objs[1]["seen"][:] = [k in (0, n_samples - 1) for k in range(n_samples)]
     sd_t = t0
     for k in range(n_samples):

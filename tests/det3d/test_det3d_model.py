@@ -143,3 +143,41 @@ def test_sparse_conv_is_right_and_repeatable_with_two_threads():
     for o, g in zip(outs, grads):
         assert float((o - ref).abs().max()) < 1e-4
         assert torch.equal(o, outs[0]) and torch.equal(g, grads[0])
+
+
+def test_frames_without_boxes_train(tmp_path):
+    """Keyframes with no annotation go through the training path: without GT sampling their targets are
+    background everywhere; with it, the database object (from the one keyframe that has a box) is pasted
+    into them; and a training step on both is finite."""
+    from det3d.dataset import DetectionDataset
+    from det3d.gt_sampling import build_database
+    from det3d_testlib import write_box_world
+    from scenes.reader import NuScenesReader
+
+    root = write_box_world(tmp_path / "data", "v1.0-fixture", seed=3, objects=1)
+    reader = NuScenesReader(root, "v1.0-fixture", "fixture_train", nsweeps=1, cameras=())
+    assert [len(s.boxes) for s in reader] == [1, 0, 0]
+    db = build_database((s.token, s.points, s.boxes) for s in reader)
+    assert len(db.boxes) == 1
+    plain_cfg = config_from_dict({**SMALL_CFG, "augment": {"gt_sampling": False}})
+    plain = DetectionDataset(reader, plain_cfg, train=True)
+    pasted = DetectionDataset(reader, config_from_dict({**SMALL_CFG, "augment": {"gt_sampling": True}}),
+                              train=True, gt_db=db)
+    rng = np.random.default_rng(0)
+    empty = plain.prepare(*plain.load(1), rng)
+    assert len(empty.boxes) == 0 and empty.voxels.coords.shape[0] > 0
+    assert all(float(t.heatmap.max()) == 0.0 and not t.mask.any() for t in empty.targets)
+    filled = pasted.prepare(*pasted.load(1), np.random.default_rng(0))
+    assert len(filled.boxes) == 1 and filled.boxes.labels[0] == db.boxes.labels[0]
+    assert max(float(t.heatmap.max()) for t in filled.targets) == pytest.approx(1.0)
+    assert spconv_compat.install_cpu_shims() == (not torch.cuda.is_available())
+    torch.manual_seed(0)
+    model = CenterPoint(plain_cfg)
+    for batch in (collate([empty, empty]), collate([empty, filled])):
+        losses = model.loss(batch)
+        assert all(torch.isfinite(v) for v in losses.values())
+        model.zero_grad()
+        losses["loss"].backward()
+        grads = [p.grad for p in model.parameters() if p.grad is not None]
+        assert grads and all(torch.isfinite(g).all() for g in grads)
+    assert all(float(v) == 0.0 for k, v in model.loss(collate([empty, empty])).items() if k.startswith("loc_"))

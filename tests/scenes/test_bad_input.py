@@ -9,7 +9,9 @@ import pytest
 
 from scenes import CameraFrame, DataError, NuScenesReader, UnknownTokenError
 from scenes.fileio import load_points, resolve_under
+from scenes.fixtures import write_fixture_dataset
 from scenes.sample_json import load_sample_json
+from scenes.validate import validate_dataset
 
 from tests_common import FIXTURE_VERSION
 
@@ -163,3 +165,16 @@ def _sample_of(root, lidar_file):
     sd = json.loads(_table(root, "sample_data").read_text())
     rel = str(lidar_file.relative_to(root))
     return next(r["sample_token"] for r in sd if r["filename"] == rel)
+
+
+def test_keyframes_without_boxes_are_valid_and_read_as_empty_boxes(tmp_path):
+    """Not an error: a keyframe with no annotation (here every keyframe but each scene's first) validates and
+    reads with its points and cameras, and an empty Boxes3D of the usual columns."""
+    root = write_fixture_dataset(tmp_path / "data", FIXTURE_VERSION, seed=0, objects=1)
+    assert validate_dataset(root, FIXTURE_VERSION)["samples"] == 6
+    reader = _reader(root, tmp_path)
+    assert [len(s.boxes) for s in reader] == [1, 0, 0, 1, 0, 0]
+    s = reader[1]
+    assert s.boxes.centers.shape == (0, 3) and s.boxes.sizes.shape == (0, 3) and s.boxes.velocities.shape == (0, 2)
+    assert s.boxes.labels.shape == (0,) and s.boxes.tokens.shape == (0,)
+    assert len(s.points) > 0 and len(s.cameras) == 6

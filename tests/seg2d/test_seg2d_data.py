@@ -186,3 +186,38 @@ def test_training_images_come_from_the_training_split_only(seg2d_tiny_world, tmp
     assert used == train_tokens and not used & set(val.sample_tokens)
     val_cams = {c.token for s in val.sample_tokens for c in val.camera_frames(val.index.sample_lookup[s]).values()}
     assert not {e["camera_token"] for e in ds.entries} & val_cams
+
+
+def test_a_real_keyframe_without_boxes_trains_on_background_only(real_sample_dir):
+    """The real keyframe with its boxes taken away: every camera gives an image with no instance (K = 0 in
+    every label array, the pixels unchanged), and one training step on them is finite, with zero mask losses
+    and the classification loss still pushing towards background."""
+    import dataclasses
+
+    import torch
+
+    from scenes.structures import Boxes3D
+    from helpers_seg2d import tiny_model
+
+    sample, _ = load_sample_json(real_sample_dir)
+    extra = ("input.scale=0.1",)
+    cfg = tiny_train_config("lwsis", extra)
+    with_boxes = prepare_sample(sample, cfg)
+    items = prepare_sample(dataclasses.replace(sample, boxes=Boxes3D.empty()), cfg)
+    assert [it.camera for it in items] == [it.camera for it in with_boxes] and len(items) == 6
+    assert sum(len(it.boxes) for it in with_boxes) > 0
+    for it, ref in zip(items, with_boxes):
+        np.testing.assert_array_equal(it.image, ref.image)
+        assert it.boxes.shape == (0, 4) and it.labels.shape == (0,) and it.box_tokens.shape == (0,)
+        for name in ("point_coords", "point_labels", "gcr_coords", "gcr_xyz", "gcr_valid"):
+            got, want = getattr(it, name), getattr(ref, name)
+            assert got.shape == (0, *want.shape[1:]) and got.dtype == want.dtype, name
+    model = tiny_model("lwsis", (*extra,))
+    images, sizes, targets = collate(items[:2])
+    losses = model(images, sizes, targets, iteration=2000, generator=torch.Generator().manual_seed(0))
+    assert all(torch.isfinite(v) for v in losses.values())
+    for k in ("loss_prj", "loss_pairwise", "loss_point", "loss_gcr", "loss_fcos_loc"):
+        assert losses[k].item() == 0.0, k
+    assert losses["loss_fcos_cls"].item() > 0
+    sum(losses.values()).backward()
+    assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
