@@ -22,6 +22,8 @@ def voxel_max(x: torch.Tensor, point_voxel: torch.Tensor, num_voxels: int) -> to
     """[P, C] point features -> [V, C], the max over each voxel's points; ``point_voxel`` must be sorted (the
     data pipeline sorts points by voxel) and every voxel must have a point. A segment reduction, because
     scatter_reduce's amax backward took 4 of 6 s per step on a 900k-point batch (segment_reduce: 0.7 s)."""
+    if x.shape[0] == 0:  # no point, so no voxel; segment_reduce cannot reduce an empty input
+        return x.new_zeros((num_voxels, x.shape[1]))
     lengths = torch.bincount(point_voxel, minlength=num_voxels)
     return torch.segment_reduce(x, "max", lengths=lengths, axis=0)
 

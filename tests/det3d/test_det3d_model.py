@@ -14,6 +14,7 @@ from det3d.structures import DetExample, collate
 from det3d.targets import encode_targets
 from det3d.voxelize import voxelize
 from det3d_testlib import SMALL_CFG, box_cloud, paint_by_boxes
+from scenes.errors import DataError
 from scenes.layout import PAINTED_DIMS, RAW_DIMS
 from scenes.structures import Boxes3D
 
@@ -181,3 +182,44 @@ def test_frames_without_boxes_train(tmp_path):
         grads = [p.grad for p in model.parameters() if p.grad is not None]
         assert grads and all(torch.isfinite(g).all() for g in grads)
     assert all(float(v) == 0.0 for k, v in model.loss(collate([empty, empty])).items() if k.startswith("loc_"))
+
+
+@pytest.mark.parametrize("z_kernel,vfe", [(1, "mean"), (3, "pointnet")])
+def test_a_batch_without_voxels_is_background_not_a_crash(z_kernel, vfe, monkeypatch):
+    """Every point outside voxel.point_range: spconv rejects empty indices, so the encoder returns its empty
+    output's dense view (zeros, of the shape a non-empty batch gets); training steps, prediction decodes,
+    and under DDP (where one rank cannot skip the BatchNorm all-reduces) it is an error naming the field."""
+    from det3d import backbone
+
+    assert spconv_compat.install_cpu_shims() == (not torch.cuda.is_available())
+    cfg = config_from_dict({**SMALL_CFG, "voxel": {**SMALL_CFG["voxel"], "voxel_size": [0.4, 0.4, 2.0]},
+                            "backbone": {**SMALL_CFG["backbone"], "z_kernel": z_kernel}, "vfe": {"kind": vfe}})
+    rng = np.random.default_rng(0)
+    boxes = Boxes3D.create(np.c_[rng.uniform(-30, 30, (4, 2)), np.zeros(4)], [[1.9, 4.5, 1.6]] * 4,
+                           rng.uniform(-3, 3, 4), rng.integers(0, 10, 4))
+    pts = box_cloud(boxes, rng)
+    far = pts.copy()
+    far[:, :2] += 500.0
+
+    def example(p, b):
+        v = voxelize(p, cfg.voxel.point_range, cfg.voxel.voxel_size, 8, 10000, with_points=vfe == "pointnet")
+        return DetExample("t", v, encode_targets(b, cfg), b, np.eye(4), len(p))
+
+    full, empty = collate([example(pts, boxes)] * 2), collate([example(far, Boxes3D.empty())] * 2)
+    assert empty.features.shape[0] == 0 and full.features.shape[0] > 0
+    torch.manual_seed(0)
+    model = CenterPoint(cfg)
+    bev_full = model.encoder(model.vfe(full.features, full.point_features, full.point_voxel), full.coords, 2)
+    bev_empty = model.encoder(model.vfe(empty.features, empty.point_features, empty.point_voxel), empty.coords, 2)
+    assert bev_empty.shape == bev_full.shape and not bev_empty.any()
+    losses = model.loss(empty)
+    assert all(torch.isfinite(v) for v in losses.values())
+    losses["loss"].backward()
+    assert all(p.grad is not None and torch.isfinite(p.grad).all() for p in model.head.parameters())
+    model.eval()
+    preds = model.predict(empty)
+    assert len(preds) == 2 and np.array_equal(preds[0].centers, preds[1].centers)
+    model.train()
+    monkeypatch.setattr(backbone, "world_size", lambda: 2)
+    with pytest.raises(DataError, match="voxel.point_range"):
+        model.loss(empty)
