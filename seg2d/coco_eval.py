@@ -37,6 +37,12 @@ def _bytes_rle(rle: dict) -> dict:
     return {"size": list(rle["size"]), "counts": counts.encode("ascii") if isinstance(counts, str) else counts}
 
 
+def _mean_precision(p: np.ndarray) -> float | None:
+    """COCO's AP of a precision slice, in percent: the mean over the entries that are defined (-1: no GT)."""
+    p = p[p > -1]
+    return round(100.0 * float(p.mean()), 3) if p.size else None
+
+
 @dataclass
 class CocoAccumulator:
     """Collects images, ground-truth and predicted masks (iou_type "segm") or boxes ("bbox"), then runs COCOeval."""
@@ -79,7 +85,8 @@ class CocoAccumulator:
                               "score": float(score)})
 
     def evaluate(self) -> dict:
-        """{"AP", "AP50", ..., "per_class": {name: AP or None}, "num_images", "num_gt", "num_dets"}.
+        """{"AP", "AP50", ..., "per_class" / "per_class_AP50" / "per_class_AP75": {name: AP or None}, "num_images",
+        "num_gt", "num_dets"}.
 
         A class without ground truth has AP None and does not enter the mean (COCO's rule). With no
         prediction at all every AP is 0.
@@ -93,7 +100,8 @@ class CocoAccumulator:
         out: dict = {"num_images": len(self.images), "num_gt": len(self.gts), "num_dets": len(self.dets)}
         if not self.dets or not self.gts:
             out.update({m: 0.0 for m in METRICS})
-            out["per_class"] = {n: (0.0 if i + 1 in present else None) for i, n in enumerate(DETECTION_CLASSES)}
+            zeros = {n: (0.0 if i + 1 in present else None) for i, n in enumerate(DETECTION_CLASSES)}
+            out.update({"per_class": zeros, "per_class_AP50": dict(zeros), "per_class_AP75": dict(zeros)})
             return out
         with contextlib.redirect_stdout(io.StringIO()):
             dt = gt.loadRes(self.dets)
@@ -104,10 +112,11 @@ class CocoAccumulator:
         # stats: -1 where an area range has no ground truth; keep that visible as None.
         out.update({m: (None if v < 0 else round(100.0 * float(v), 3)) for m, v in zip(METRICS, ev.stats[:6])})
         precision = ev.eval["precision"]  # [T, R, K, A, M]: IoU thresholds, recalls, classes, areas, max dets
-        per_class = {}
-        for k, cat_id in enumerate(ev.params.catIds):
-            p = precision[:, :, k, 0, -1]
-            p = p[p > -1]
-            per_class[DETECTION_CLASSES[cat_id - 1]] = round(100.0 * float(p.mean()), 3) if p.size else None
-        out["per_class"] = per_class
+        # per class over all IoU thresholds (COCO's AP), and at 0.50 and 0.75 alone (a mask that finds its
+        # object but misses its shape keeps AP50; one that covers the wrong pixels loses both)
+        iou = ev.params.iouThrs
+        for key, t in (("per_class", np.ones(len(iou), bool)), ("per_class_AP50", np.isclose(iou, 0.5)),
+                       ("per_class_AP75", np.isclose(iou, 0.75))):
+            out[key] = {DETECTION_CLASSES[cat_id - 1]: _mean_precision(precision[t, :, k, 0, -1])
+                        for k, cat_id in enumerate(ev.params.catIds)}
         return out

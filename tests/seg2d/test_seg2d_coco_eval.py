@@ -47,6 +47,10 @@ def test_a_shifted_mask_loses_exactly_the_iou_thresholds_it_misses():
     assert m["per_class"]["car"] == pytest.approx(40.0)
     assert m["AP"] == pytest.approx(70.0)
     assert m["AP50"] == pytest.approx(100.0) and m["AP75"] == pytest.approx(50.0)
+    # per class at one threshold: the car matches at 0.50 but not at 0.75; the bus at both
+    assert m["per_class_AP50"]["car"] == pytest.approx(100.0) and m["per_class_AP75"]["car"] == pytest.approx(0.0)
+    assert m["per_class_AP50"]["bus"] == pytest.approx(100.0) and m["per_class_AP75"]["bus"] == pytest.approx(100.0)
+    assert m["per_class_AP50"]["pedestrian"] is None and m["per_class_AP75"]["pedestrian"] is None
     # Shifted past IoU 0.5: the car is a false positive and a miss.
     assert _case(10)["per_class"]["car"] == pytest.approx(0.0)
 
@@ -63,6 +67,7 @@ def test_a_confident_false_positive_lowers_precision():
     empty = CocoAccumulator()
     empty.add_gt(empty.add_image(8, 8), encode_masks(_square(8, 8, 1, 1, 3)[None])[0], 1)
     assert empty.evaluate()["AP"] == 0.0
+    assert empty.evaluate()["per_class_AP50"]["truck"] == 0.0 and empty.evaluate()["per_class_AP75"]["car"] is None
 
 
 def _metrics(path, variant, seed, ap):
