@@ -4,7 +4,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterable, Mapping
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -219,6 +219,15 @@ class Sample:
         projection."""
         key, uv, depth, valid = self._keyframe_projection(camera, min_depth)
         return uv[valid], depth[valid], transform_points(self.lidar2ego, key[valid, :3].astype(np.float64))[:, 2]
+
+    def keyframe_views(self, cameras: Sequence[str], heights: bool = False, min_depth: float = 1.0
+                       ) -> tuple[list[tuple[np.ndarray, np.ndarray]], list[np.ndarray] | None]:
+        """Per camera of ``cameras``, (uv, depth) of :meth:`keyframe_points_in_view`, and with ``heights`` the
+        list of their :meth:`keyframe_heights_in_view` (else None), one projection per camera."""
+        if not heights:
+            return [self.keyframe_points_in_view(c, min_depth) for c in cameras], None
+        views = [self.keyframe_points_and_heights_in_view(c, min_depth) for c in cameras]
+        return [v[:2] for v in views], [v[2] for v in views]
 
     def _keyframe_projection(self, camera: str, min_depth: float):
         cam = self.cameras[camera]

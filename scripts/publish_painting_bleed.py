@@ -56,8 +56,9 @@ def table_row(entries: list[tuple[str, str, dict, str]]) -> dict:
         row["checkpoint_sha256"] = shas
     for key in PAINTED:
         row[key] = [acc[key] for _, _, acc, _ in entries]
-    row["bg_bleed_in_view"] = [_in_view(acc, path)["bg_bleed"] for _, _, acc, path in entries]
-    row["fg_recall_in_view"] = [_in_view(acc, path)["fg_recall"] for _, _, acc, path in entries]
+    views = [_in_view(acc, path) for _, _, acc, path in entries]
+    row["bg_bleed_in_view"] = [v["bg_bleed"] for v in views]
+    row["fg_recall_in_view"] = [v["fg_recall"] for v in views]
     if all(acc["bleed_sources"].get("reference") for _, _, acc, _ in entries):
         row["bleed_sources"] = {s: [acc["bleed_sources"]["percent_of_bg_seen"][s] for _, _, acc, _ in entries]
                                 for s in SOURCES}

@@ -120,11 +120,8 @@ def main(argv=None) -> int:
         raws = predict(src.model, images, src.input_scale)
         gt, _ = gt_channels(sample.points, sample.boxes)
         seen = heights = None
-        if any(h is not None for h in grounds):
-            views = [sample.keyframe_points_and_heights_in_view(n) for n in names]
-            seen, heights = [v[:2] for v in views], [v[2] for v in views]
-        elif any(g is not None for g in gates):
-            seen = [sample.keyframe_points_in_view(n) for n in names]
+        if any(x is not None for x in (*grounds, *gates)):
+            seen, heights = sample.keyframe_views(names, heights=any(h is not None for h in grounds))
         for t, u, g, h in grid:
             kept = [_filtered(r, t, u) for r in raws]
             if h is not None:

@@ -97,11 +97,7 @@ class SegmenterPaintSource:
         images = [sample.cameras[n].image for n in names]
         if not self.seg.needs_lidar:
             return dict(zip(names, self.seg.score_maps(images))), None
-        if self.seg.ground_height is None:
-            points, heights = [sample.keyframe_points_in_view(n) for n in names], None
-        else:
-            views = [sample.keyframe_points_and_heights_in_view(n) for n in names]
-            points, heights = [v[:2] for v in views], [v[2] for v in views]
+        points, heights = sample.keyframe_views(names, heights=self.seg.ground_height is not None)
         maps, windows = self.seg.score_maps_and_windows(images, points, heights)
         return dict(zip(names, maps)), (None if self.seg.depth_gate_margin is None else dict(zip(names, windows)))
 
